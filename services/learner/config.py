@@ -58,6 +58,11 @@ class LearnerConfig:
     """Transitions per GEM/A-GEM reference gradient (A-GEM: drawn from the whole memory; GEM: from
     each past sub-task's partition); 0 = the whole memory/partition, as the original GEM. Not a
     paper value: the paper does not say; 32 keeps a CL step within a few milliseconds."""
+    reference_period: int = 1
+    """GEM/A-GEM: updates between fresh reference gradients of the memory; the updates in between
+    reuse the last ones (1 = every update, the strict reading; 3 with ``repeat_update`` 3 = once
+    per environment step, the three updates of one transition sharing them). A sample's reference
+    gradient costs a batch-32 forward/backward, about 3x a batch-1 update: see docs/METHODS.md."""
     replay_ratio: float = 1.0
     """NSR+: buffer samples mixed into each update, as a fraction of batch_size (paper: 1.0)."""
     nsr_rescore_period: int = 1
@@ -144,6 +149,7 @@ class LearnerConfig:
         if self.huber_delta <= 0:
             raise ConfigError("huber_delta", f"must be > 0, got {self.huber_delta}")
         for name in ("n_bins", "batch_size", "repeat_update", "buffer_size", "nsr_rescore_period",
+                     "reference_period",
                      "target_update_period", "frame_stack", "torch_threads"):  # fmt: skip
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:

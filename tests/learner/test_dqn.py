@@ -114,9 +114,20 @@ def test_snapshot_rejects_malformed():
         GreedyPolicy.from_snapshot("dqn", bad, snap.weights, seed=0)
 
 
-@pytest.mark.parametrize("preset", ["ddqn-er", "dqn-gem", "dqn-agem", "dqn-nsr"])
-def test_state_dict_round_trip_resumes_identically(preset):
-    config = small(preset)
+@pytest.mark.parametrize(
+    ("preset", "overrides"),
+    [
+        ("ddqn-er", {}),
+        ("dqn-gem", {}),
+        ("dqn-agem", {}),
+        ("dqn-nsr", {}),
+        # a checkpoint between two refreshes must carry the cached reference gradients
+        ("dqn-gem", {"reference_period": 4}),
+        ("dqn-agem", {"reference_period": 2}),
+    ],
+)
+def test_state_dict_round_trip_resumes_identically(preset, overrides):
+    config = small(preset, **overrides)
     a = make_agent(config, seed=3)
     rng = np.random.default_rng(4)
     a.on_subtask_start(0)
@@ -144,6 +155,27 @@ def test_nan_loss_raises_divergence_error_and_keeps_weights():
         agent.step(agent.act(), math.nan, random_obs(rng), False, False)
     for a, b in zip(before, weights(agent), strict=True):
         assert torch.equal(a, b)
+
+
+@pytest.mark.parametrize("preset", ["dqn-gem", "dqn-agem"])
+def test_reference_gradients_are_refreshed_every_reference_period_updates(preset, monkeypatch):
+    agent = make_agent(small(preset, reference_period=3, repeat_update=3), seed=0)
+    strategy = agent.strategy
+    fresh = []
+    compute = strategy.compute_references
+    monkeypatch.setattr(
+        strategy, "compute_references", lambda model: fresh.append(agent.updates) or compute(model)
+    )
+    rng = np.random.default_rng(0)
+    agent.on_subtask_start(0)
+    agent.reset(random_obs(rng))
+    drive(agent, rng, 4)
+    assert fresh == list(range(12))  # no past yet: nothing to cache, asked at every update
+    fresh.clear()
+    agent.on_subtask_start(1)
+    drive(agent, rng, 4, start=4)
+    # the new sub-task drops the cache; then one fresh set per environment step (3 updates)
+    assert fresh == [12, 15, 18, 21]
 
 
 def test_gem_agent_projects_after_first_subtask():

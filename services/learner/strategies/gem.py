@@ -2,8 +2,8 @@
 
 Memory: M transitions split over the sub-tasks seen (M/t each, reservoir-sampled within a sub-task).
 At each update: one reference gradient g_k per earlier sub-task (the TD loss of a sample of its
-partition); if the current gradient g has a negative dot product with any g_k, it is replaced by
-g~ = G'v + g, v solving the dual QP (quadprog)
+partition; fresh every ``reference_period`` updates); if the current gradient g has a negative dot
+product with any g_k, it is replaced by g~ = G'v + g, v solving the dual QP (quadprog)
 
     min_v  1/2 v'GG'v + g'G'v   subject to  v >= margin   (margin = memory strength, 0.5)
 
@@ -49,16 +49,21 @@ def project_gem(
 class GEM(EpisodicMemory):
     """Per-sub-task memories; the update's gradient is projected when it conflicts with one."""
 
-    def after_backward(self, model: nn.Module) -> None:
+    def compute_references(self, model: nn.Module) -> torch.Tensor | None:
         past = self.memory.past()
         if not past:
-            return
-        g = get_flat_grad(model)
+            return None
         refs = []
         for part in past:
             batch = self.memory.sample_partition(part, self.config.memory_batch_size)
             refs.append(loss_gradient(self.td_loss(batch).mean(), model))
-        mem = torch.stack(refs)
+        return torch.stack(refs)
+
+    def after_backward(self, model: nn.Module) -> None:
+        mem = self.references(model)
+        if mem is None:
+            return
+        g = get_flat_grad(model)
         if bool((mem @ g < 0).any()):
             projected = project_gem(g.numpy(), mem.numpy(), self.config.memory_strength)
             set_flat_grad(model, torch.from_numpy(projected))
