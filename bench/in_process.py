@@ -14,6 +14,7 @@ import argparse
 import json
 import sys
 import time
+import tomllib
 from pathlib import Path
 from typing import Any
 
@@ -62,17 +63,23 @@ class _Learner:
         return self.prev_action
 
 
-def run(preset: str, train_steps: int, seed: int = 1) -> dict[str, Any]:
+def run(
+    preset: str, train_steps: int, seed: int = 1, overrides: dict[str, Any] | None = None
+) -> dict[str, Any]:
     """Train ``preset`` on the paper schedule with ``train_steps`` a sub-task, in process.
 
     :param preset: learner preset name.
     :param train_steps: steps of each of the three sub-tasks.
     :param seed: experiment seed (the same one ``trackshift up --seed`` takes).
+    :param overrides: learner fields over the preset (a config file's ``[learner]`` table).
     :returns: steps, wall and CPU seconds (first frame to the schedule's end), steps/s without
         and with the one-off floor rendering, reward per step.
     """
     doc = check_document(
-        {"experiment": {"preset": preset, "seed": seed, "train_steps": train_steps}}
+        {
+            "experiment": {"preset": preset, "seed": seed, "train_steps": train_steps},
+            "learner": dict(overrides or {}),
+        }
     )
     sim = resolve_sim(doc)
     learner = _Learner(make_agent(resolve_learner(doc).config, seed))
@@ -106,6 +113,7 @@ def run(preset: str, train_steps: int, seed: int = 1) -> dict[str, Any]:
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     return {
         "preset": preset,
+        "learner": dict(overrides or {}),
         "train_steps": learner.steps,
         "wall_s": round(wall, 3),
         "steps_per_s": round(learner.steps / wall, 1),
@@ -124,8 +132,21 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--preset", default="qtable")
     p.add_argument("--train-steps", type=int, default=3000, help="steps of each sub-task")
     p.add_argument("--seed", type=int, default=1)
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="learner override, a TOML value (e.g. reference_period=3); repeatable",
+    )
     args = p.parse_args(argv)
-    print(json.dumps(run(args.preset, args.train_steps, args.seed), indent=1))
+    overrides: dict[str, Any] = {}
+    for item in args.set:
+        name, sep, value = item.partition("=")
+        if not sep:
+            p.error(f"--set {item!r}: expected FIELD=VALUE")
+        overrides[name.strip()] = tomllib.loads(f"v = {value}")["v"]
+    print(json.dumps(run(args.preset, args.train_steps, args.seed, overrides), indent=1))
     return 0
 
 

@@ -112,8 +112,9 @@ def part_learn(args: argparse.Namespace) -> dict[str, object]:
 
 def part_speed(args: argparse.Namespace) -> dict[str, object]:
     results = {}
+    overrides = json.loads(args.overrides) if args.overrides else {}
     for name in args.presets or list(PRESETS):
-        agent = make_agent(get_preset(name), seed=args.seed)
+        agent = make_agent(get_preset(name, overrides), seed=args.seed)
         sim = Simulation(args.track, args.world, seed=args.seed)
         warm = 20_000 if name.startswith("qtable") else args.warmup
         n = 50_000 if name.startswith("qtable") else args.speed_steps
@@ -132,7 +133,13 @@ def part_speed(args: argparse.Namespace) -> dict[str, object]:
             "loadavg_1min": float(Path("/proc/loadavg").read_text().split()[0]),
         }
         print(name, results[name], file=sys.stderr, flush=True)
-    return {"part": "speed", "track": args.track, "world": args.world, "results": results}
+    return {
+        "part": "speed",
+        "track": args.track,
+        "world": args.world,
+        "overrides": overrides,
+        "results": results,
+    }
 
 
 def main() -> None:
