@@ -15,11 +15,25 @@ Python wrappers (``Body.velocity``, ``Space.step``) cost about 3 us a substep mo
 bookkeeping this space never needs (no shapes are added or removed while stepping, no post-step
 callbacks); the physics is the same. ``Space.step`` is called once at construction so that
 pymunk's own mass/moment check of the body still runs.
+
+Teardown: the shape and the body are taken out of the space (shape first) as soon as the Robot
+is closed or unreachable, while all three are alive, and only then are they let go. pymunk frees
+each of them with its own finaliser, and those finalisers are not safe against each other: the
+Space's finaliser collects raw pointers to its shapes and bodies and removes them one C call at a
+time, so a garbage collection that lands in between (on another thread while a C call has
+released the GIL, or on this one at an allocation inside the finaliser) frees the Body or the
+Shape under it and Chipmunk aborts the process ("Cannot remove a body that was not added to the
+space", or a segfault). The Body and the Shape always die in the cyclic GC (each references
+itself through its cffi handle) while the Space dies by reference count, so that ordering is
+the normal case, not an exotic one. Once nothing is attached, every finaliser finds nothing to
+remove and they can run in any order, on any thread.
 """
 
 from __future__ import annotations
 
 import math
+import weakref
+from typing import NoReturn
 
 import pymunk
 from pymunk._chipmunk import lib as _cp
@@ -47,6 +61,24 @@ class Robot:
         self.space.step(1e-9)  # runs pymunk's body validation once (see the module doc)
         self._body_ptr = self.body._body
         self._space_ptr = self.space._space
+        # Holds the three pymunk objects until the Robot dies or closes, then detaches them (see
+        # the module doc). Not at exit: a daemon thread could still be stepping this space then.
+        self._detach = weakref.finalize(self, _detach, self.space, self.body, self.shape)
+        self._detach.atexit = False
+
+    def close(self) -> None:
+        """Detach the body and its shape from the space now (idempotent).
+
+        Do not use the robot afterwards (``drive`` and ``pose`` raise). Dropping the last
+        reference to a Robot does the same, so this is only needed for a set teardown point.
+        """
+        self._detach()
+        self._body_ptr = self._space_ptr = None
+
+    def __reduce_ex__(self, protocol: object) -> NoReturn:
+        # A copy would share this space, body and shape, and whichever copy died first would
+        # detach them under the other. Checkpoints store the state instead (checkpoint.py).
+        raise TypeError("a Robot cannot be copied or pickled; checkpoint.py stores its state")
 
     def place(self, x: float, y: float, theta: float) -> None:
         """Put the robot at a pose, at rest.
@@ -91,3 +123,8 @@ class Robot:
         """(x, y, theta) of the axle centre, metres and radians."""
         p = _cp.cpBodyGetPosition(self._body_ptr)
         return p.x, p.y, _cp.cpBodyGetAngle(self._body_ptr)
+
+
+def _detach(space: pymunk.Space, body: pymunk.Body, shape: pymunk.Shape) -> None:
+    """Take the shape, then the body, out of the space (a Robot's finaliser: must not hold it)."""
+    space.remove(shape, body)
