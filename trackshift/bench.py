@@ -7,6 +7,10 @@ budgets (about a minute; what CI may run as a smoke test: figures are printed, n
 Figures on a shared machine move with its load: each piece records the load average next to it,
 and the comparisons are ratios of figures measured in the same run.
 
+Exit status: 0 when every piece ran (whether or not its targets were met: a missed target is a
+figure, not a failure), 1 when a piece failed (crashed, timed out, printed no JSON), 2 for a
+missing ``bench/``. So CI can run ``--quick`` as a smoke of the whole suite.
+
 The scripts live in the source tree (``bench/`` beside this package), not in an installed wheel.
 """
 
@@ -279,11 +283,20 @@ def format_table(doc: dict[str, Any]) -> str:
                 f"{num(ip.get('steps_per_s_with_render')):>10}{num(ip.get('steps_per_s')):>10}"
                 f"{d.get('ratio', '?')!s:>8}{num(t.get('eval_steps_per_s')):>11}{rss_s:>26}"
             )
-    errors = [k for k, v in doc.items() if isinstance(v, dict) and "error" in v]
+    errors = failed_pieces(doc)
     if errors:
         lines.append("")
         lines.append("pieces that failed: " + ", ".join(errors))
     return "\n".join(lines)
+
+
+def failed_pieces(doc: dict[str, Any]) -> list[str]:
+    """The pieces of ``doc`` that did not produce their figures."""
+    return [
+        k
+        for k, v in doc.items()
+        if isinstance(v, dict) and ("error" in v or (k == "end_to_end" and v.get("errors")))
+    ]
 
 
 def run_all(b: Budgets, presets: Sequence[str]) -> dict[str, Any]:
@@ -355,4 +368,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"\nJSON: {args.out}")
     else:
         print(text)
+    failed = failed_pieces(doc)
+    if failed:
+        print(f"trackshift bench: pieces failed: {', '.join(failed)}", file=sys.stderr)
+        return 1
     return 0
