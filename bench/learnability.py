@@ -29,13 +29,14 @@ import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any, ClassVar, Protocol
+from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from services.learner.agents import Agent, make_agent
 from services.learner.policy import GreedyPolicy, Observation
 from services.learner.presets import get_preset
+from services.simulator.controllers import CONTROLLERS, Controller
 from services.simulator.sim import Simulation, StepResult
 from services.simulator.world import WorldConfig, apply_overrides, named_world
 
@@ -61,93 +62,6 @@ BENCH_WORLDS: dict[str, Callable[[], WorldConfig]] = {
 """World name -> builder. Bench-only: ``latency_only`` / ``lag_only`` put one of the default's two
 knobs on the ideal world; ``no_latency`` / ``no_lag`` take one off the default (noise and bias
 stay), the two readings of SPEC's "latency alone or lag alone"."""
-
-
-# -- hand controllers (only the 9 actions; action 0, no movement, is never used) ----------------
-
-
-class Controller(Protocol):
-    """A hand controller: called with the normalised deviation (d - 50) / 50 of each frame."""
-
-    name: str
-
-    def reset(self) -> None: ...
-    def __call__(self, e: float) -> int: ...
-
-
-class SlowBangBang:
-    """Two actions: pivot right (0.05, 0) when the edge is right of centre, else left (0, 0.05).
-
-    e > 0 means the line's left edge is right of the image centre, so the robot turns right.
-    """
-
-    name = "bang_bang"
-
-    def reset(self) -> None:
-        """Stateless."""
-
-    def __call__(self, e: float) -> int:
-        return 6 if e > 0 else 3
-
-
-class SlowProportional:
-    """The simulator tests' controller (tests/simulator/helpers.py): straight at 0.05 m/s, gentle
-    or hard pivots by |e|."""
-
-    name = "proportional"
-
-    def reset(self) -> None:
-        """Stateless."""
-
-    def __call__(self, e: float) -> int:
-        if e > 0.4:
-            return 7  # (0.1, 0): hard right
-        if e > 0.1:
-            return 6  # (0.05, 0): gentle right
-        if e < -0.4:
-            return 4  # (0, 0.1): hard left
-        if e < -0.1:
-            return 3  # (0, 0.05): gentle left
-        return 1  # (0.05, 0.05)
-
-
-class ProportionalDerivative:
-    """u = kp e + kd (e - e_prev), rounded to a turn level in -2..2 (hard left .. hard right).
-
-    The derivative term anticipates where the pending command and the motor lag are taking the
-    robot, which a deviation-only controller cannot see. Gains (kp 4, kd 8) were picked on a 4 x 4
-    grid, 2,000 steps of straight and slalom in the default world; the levels are the slow
-    proportional's actions.
-
-    :param kp: proportional gain (turn levels per unit of e).
-    :param kd: derivative gain (turn levels per unit of e's change in one step).
-    """
-
-    name = "pd"
-    LEVELS: ClassVar[dict[int, int]] = {-2: 4, -1: 3, 0: 1, 1: 6, 2: 7}
-    """Turn level -> action: (0, .1), (0, .05), (.05, .05), (.05, 0), (.1, 0)."""
-
-    def __init__(self, kp: float = 4.0, kd: float = 8.0) -> None:
-        self.kp = kp
-        self.kd = kd
-        self._prev: float | None = None
-
-    def reset(self) -> None:
-        """A new episode: no previous error."""
-        self._prev = None
-
-    def __call__(self, e: float) -> int:
-        de = 0.0 if self._prev is None else e - self._prev
-        self._prev = e
-        level = round(max(-2.0, min(2.0, self.kp * e + self.kd * de)))
-        return self.LEVELS[level]
-
-
-CONTROLLERS: tuple[Callable[[], Controller], ...] = (
-    SlowBangBang,
-    SlowProportional,
-    ProportionalDerivative,
-)
 
 
 # -- running --------------------------------------------------------------------------------

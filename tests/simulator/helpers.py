@@ -2,28 +2,14 @@
 
 from __future__ import annotations
 
+from services.simulator.controllers import MIRROR, proportional_action
 from services.simulator.sim import Simulation, StepResult
-
-MIRROR = (0, 1, 2, 6, 7, 8, 3, 4, 5)
-"""Action i with left and right swapped."""
 
 
 def proportional(d: float | None) -> int:
-    """Slow proportional controller on d: straight at 0.05 m/s, gentle or hard turns by |error|.
-
-    d > 50 means the line's left edge is right of the image centre, so turn right.
-    """
+    """The slow proportional controller on d (``services.simulator.controllers``)."""
     assert d is not None
-    e = (d - 50.0) / 50.0
-    if e > 0.4:
-        return 7  # (0.1, 0): hard right
-    if e > 0.1:
-        return 6  # (0.05, 0): gentle right
-    if e < -0.4:
-        return 4  # (0, 0.1): hard left
-    if e < -0.1:
-        return 3  # (0, 0.05): gentle left
-    return 1  # (0.05, 0.05)
+    return proportional_action((d - 50.0) / 50.0)
 
 
 def mirrored(d: float | None) -> int:
