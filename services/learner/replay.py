@@ -290,11 +290,10 @@ class ReservoirBuffer:
         if capacity >= store.capacity:
             return
         if store.size > capacity:
-            idx = np.sort(self.rng.choice(store.size, capacity, replace=False))
+            store.keep(np.sort(self.rng.choice(store.size, capacity, replace=False)))
         else:
-            idx = np.arange(store.size)
-        store.keep(idx)
-        store.capacity = capacity
+            # under-full: nothing to drop; the arrays (old capacity long) keep room to refill
+            store.capacity = capacity
 
     def state_dict(self) -> dict[str, Any]:
         return {"seen": self.seen, "store": self.store.state_dict()}

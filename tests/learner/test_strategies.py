@@ -38,6 +38,17 @@ def test_reservoir_keeps_every_item_with_equal_probability():
     assert counts.min() > 0.8 * expected
 
 
+def test_shrinking_an_under_full_reservoir_leaves_room_up_to_the_new_capacity():
+    buf = ReservoirBuffer(10, 3, np.random.default_rng(0))
+    for i in range(4):
+        buf.add(tiny(i))
+    buf.shrink(6)
+    assert (buf.store.capacity, len(buf)) == (6, 4)
+    for i in range(4, 30):  # used to fail: the arrays had been cut to the 4 kept slots
+        buf.add(tiny(i))
+    assert len(buf) == 6
+
+
 def test_partitioned_memory_shares():
     rng = np.random.default_rng(0)
     mem = PartitionedMemory(12, 3, rng)
