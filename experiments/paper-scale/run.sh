@@ -1,0 +1,24 @@
+#!/bin/bash
+# The paper-scale study (issue 8, docs/RESULTS.md): every preset named (default: all seven) at the
+# paper's protocol (schedule paper, 3 x 50,000 training steps, 5,000 evaluation steps per frozen
+# policy), seeds 1-3, each with the setting the reduced-scale search chose when this folder has a
+# <preset>.toml for it. Run from the repository root:
+#     experiments/paper-scale/run.sh [preset ...]
+# OUT (default runs/paper-scale), CODE (default .), JOBS (runs at once per preset, default 1) and
+# PYTHON as in experiments/search/run_er.sh. Resumable: finished runs are skipped. Then copy each
+# run's results.json and config.json into results/paper-scale/<preset>/seed<k>/ and run
+#     trackshift report results/paper-scale --out results/paper-scale/report --no-figures
+set -euo pipefail
+ROOT=$(pwd)
+HERE=$ROOT/experiments/paper-scale
+OUT=$(realpath -m "${OUT:-runs/paper-scale}")
+PY="${PYTHON:-$ROOT/.venv/bin/python}"
+presets=("$@")
+[ ${#presets[@]} -gt 0 ] || presets=(qtable qtable-speedy dqn-er ddqn-er dqn-gem dqn-agem dqn-nsr)
+cd "${CODE:-.}"
+for p in "${presets[@]}"; do
+  config=()
+  [ -f "$HERE/$p.toml" ] && config=(--config "$HERE/$p.toml")
+  "$PY" -m trackshift sweep --presets "$p" --seeds 3 --jobs "${JOBS:-1}" --out "$OUT" \
+    "${config[@]}" --no-report --quiet
+done
