@@ -64,8 +64,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         print(json.dumps(table, indent=1))
         return 0
-    print("| preset | variant | history r/step | last policy r/step | final avg | forgetting | steps/s |")
-    print("| --- | --- | --- | --- | --- | --- | --- |")
+    head = ("preset", "variant", "history r/step", "last policy r/step", "final avg", "forgetting")
+    print("| " + " | ".join((*head, "steps/s")) + " |")
+    print("| --- " * (len(head) + 1) + "|")
     for preset, rows in table.items():
         for row in rows:
             print(
