@@ -16,6 +16,9 @@ QTABLE_UPDATES = ("watkins", "speedy")
 SPEEDY_ALPHAS = ("constant", "azar")
 METHODS = ("none", "er", "gem", "agem", "nsr")
 EPSILON_SCHEDULES = ("inverse-task",)
+LATER_FIELDS: dict[str, Any] = {"act_first": False}
+"""Fields added after checkpoints were first written, with the value that older code behaved as:
+a checkpoint whose config lacks one was made with that value (see :func:`checkpoint_config`)."""
 
 
 class ConfigError(ValueError):
@@ -88,6 +91,12 @@ class LearnerConfig:
     """Environment steps between periodic policy snapshots (0 = only at sub-task ends)."""
     checkpoint_period: int = 10_000
     """Environment steps between checkpoints of the whole learner state (0 = off)."""
+    act_first: bool = False
+    """Act first, learn after: on a frame the learner stores the transition, chooses and publishes
+    the next action, and only then runs the step's updates, so they overlap the simulator's next
+    step and the two network hops. The action is then chosen with the weights (Q-table) and
+    epsilon from before that transition's update: one update of staleness in acting, as Ape-X
+    style actors have. False (the default) is the paper's order: learn, then act."""
 
     @classmethod
     def from_mapping(
@@ -158,6 +167,8 @@ class LearnerConfig:
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 0:
                 raise ConfigError(name, f"must be an int >= 0, got {value!r}")
+        if not isinstance(self.act_first, bool):
+            raise ConfigError("act_first", f"must be true or false, got {self.act_first!r}")
         if self.algorithm == "qtable" and self.method != "none":
             raise ConfigError(
                 "method", "Q-tables learn from the current transition only: use 'none'"
@@ -172,6 +183,15 @@ class LearnerConfig:
             raise ConfigError("buffer_size", "GEM/A-GEM split the memory over sub-tasks: use >= 3")
 
 
+def checkpoint_config(state: Mapping[str, Any]) -> Any:
+    """A checkpoint's config mapping, the :data:`LATER_FIELDS` it predates filled in, so that a
+    run checkpointed before a field existed still resumes (anything else is returned as is)."""
+    theirs = state.get("config")
+    if not isinstance(theirs, Mapping):
+        return theirs
+    return {**LATER_FIELDS, **theirs}
+
+
 def _choice(name: str, value: Any, allowed: tuple[str, ...]) -> None:
     if value not in allowed:
         raise ConfigError(name, f"unknown value {value!r}; expected one of {', '.join(allowed)}")
@@ -179,6 +199,10 @@ def _choice(name: str, value: Any, allowed: tuple[str, ...]) -> None:
 
 def _coerce(name: str, annotation: Any, value: Any) -> Any:
     """Accept ints for float fields (TOML/JSON write 1 for 1.0); refuse other type mismatches."""
+    if str(annotation) == "bool":
+        if not isinstance(value, bool):
+            raise ConfigError(name, f"expected true or false, got {type(value).__name__} {value!r}")
+        return value
     kind = {"float": float, "int": int, "str": str}.get(str(annotation))
     if kind is float and isinstance(value, int) and not isinstance(value, bool):
         return float(value)

@@ -1,12 +1,13 @@
 """The deep Q-learning agent: DQN and double DQN on 3 stacked grayscale frames (SPEC "Learners").
 
-Reads top to bottom, cleanrl style. Per environment step:
-  1. the new frame is pushed onto the frame stack: transition (s, a, r, s', terminal);
-  2. the strategy (none / ER / GEM / A-GEM / NSR+) sees the transition;
-  3. ``repeat_update`` times: the strategy builds a batch, Huber loss of Q_online(s, a) against
-     the target, backward, the strategy may project the gradient, plain SGD step;
-  4. every ``target_update_period`` steps the online weights are copied into the target network;
-  5. epsilon decays.
+Reads top to bottom, cleanrl style. Per environment step (``step`` = ``observe`` + ``learn``):
+  1. observe: the new frame is pushed onto the frame stack: transition (s, a, r, s', terminal);
+  2. observe: the strategy (none / ER / GEM / A-GEM / NSR+) sees the transition;
+  3. learn: ``repeat_update`` times: the strategy builds a batch, Huber loss of Q_online(s, a)
+     against the target, backward, the strategy may project the gradient, plain SGD step;
+  4. learn: every ``target_update_period`` steps the online weights are copied into the target
+     network;
+  5. learn: epsilon decays.
 Targets: plain  y = r + g (1 - terminal) max_a Q_target(s', a);
          double y = r + g (1 - terminal) Q_target(s', argmax_a Q_online(s', a)) (van Hasselt 2016).
 A truncated step (end of an open track) bootstraps as usual; only a terminal one drops the
@@ -26,7 +27,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from services.learner.config import LearnerConfig
+from services.learner.config import LearnerConfig, checkpoint_config
 from services.learner.epsilon import make_schedule
 from services.learner.network import conv_backend, make_network
 from services.learner.policy import (
@@ -108,6 +109,7 @@ class DQNAgent:
         # the current transition lives in a one-slot store so that its target values are
         # computed once per step, not once per update
         self._current = TransitionStore(1, config.frame_stack)
+        self._pending = False  # a transition observed and not yet learned from
 
     # -- the TD loss, shared with the strategies ------------------------------------------------
     def target_q(self, batch: Batch) -> torch.Tensor:
@@ -175,18 +177,42 @@ class DQNAgent:
     def step(
         self, action: int, reward: float, obs: Observation, terminated: bool, truncated: bool
     ) -> dict[str, float]:
-        """Learn from one environment step and move to its next state.
+        """Learn from one environment step and move to its next state: :meth:`observe` then
+        :meth:`learn`.
 
         :returns: {"loss": mean loss of the last update, "epsilon": after decay}.
         :raises DivergenceError: if a loss is NaN or infinite (no weights are changed by it).
         """
+        self.observe(action, reward, obs, terminated, truncated)
+        return self.learn()
+
+    def observe(
+        self, action: int, reward: float, obs: Observation, terminated: bool, truncated: bool
+    ) -> None:
+        """Move to the step's next state (frame stack) and hand its transition to the strategy;
+        :meth:`learn` must follow before the next observe. :meth:`act` in between acts on the new
+        state with the weights and epsilon from before the transition's updates."""
         if not 0 <= action < N_ACTIONS:
             raise ValueError(f"action: expected 0..{N_ACTIONS - 1}, got {action}")
+        if self._pending:
+            raise RuntimeError("observe: the previous transition was not learned from")
         s = self.frames.frames.copy()
         self.frames.push(obs)
         t = Transition(s, int(action), float(reward), self.frames.frames.copy(), bool(terminated))
         self.strategy.on_transition(t)
         self._current.put(0, t)
+        self._pending = True
+
+    def learn(self) -> dict[str, float]:
+        """The updates of the transition :meth:`observe` stored, the target copy, epsilon decay.
+
+        :returns: {"loss": mean loss of the last update, "epsilon": after decay}.
+        :raises DivergenceError: if a loss is NaN or infinite (no weights are changed by it).
+        :raises RuntimeError: if no transition is waiting.
+        """
+        if not self._pending:
+            raise RuntimeError("learn: no observed transition to learn from")
+        self._pending = False
         current = self._current.gather(_SLOT_0)
         loss_value = 0.0
         for _ in range(self.config.repeat_update):
@@ -235,7 +261,12 @@ class DQNAgent:
         return PolicyData(kind="dqn", metadata=metadata, weights=weights)
 
     def state_dict(self) -> dict[str, Any]:
-        """Everything needed to resume bit for bit (plain SGD has no optimiser state beyond lr)."""
+        """Everything needed to resume bit for bit (plain SGD has no optimiser state beyond lr).
+
+        :raises RuntimeError: between :meth:`observe` and :meth:`learn` (a half-done step).
+        """
+        if self._pending:
+            raise RuntimeError("state_dict: an observed transition is not learned from yet")
         return {
             "kind": self.kind,
             "config": self.config.to_dict(),
@@ -255,7 +286,8 @@ class DQNAgent:
 
         :raises ValueError: if the checkpoint belongs to another kind or config.
         """
-        check_resume(self.kind, self.config.to_dict(), state)
+        theirs = {**state, "config": checkpoint_config(state)}  # older checkpoints: defaults
+        check_resume(self.kind, self.config.to_dict(), theirs)
         _load_arrays(self.online, state["online"], "online")
         _load_arrays(self.target, state["target"], "target")
         self.strategy.load_state_dict(state["strategy"])
@@ -270,6 +302,7 @@ class DQNAgent:
         # a checkpoint from before the target cache: a fresh version matches no cached entry
         self.target_version = int(state.get("target_version", self.target_version + 1))
         self._current = TransitionStore(1, self.config.frame_stack)
+        self._pending = False
 
 
 _SLOT_0 = np.zeros(1, dtype=np.int64)

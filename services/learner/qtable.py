@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from services.learner.config import LearnerConfig
+from services.learner.config import LearnerConfig, checkpoint_config
 from services.learner.epsilon import make_schedule
 from services.learner.policy import (
     N_ACTIONS,
@@ -58,6 +58,8 @@ class QTableAgent:
         self._lr = config.lr
         self._gamma = config.gamma
         self._last = (-1, -1)  # entry of the previous update (speedy's Q_prev bookkeeping)
+        # (s, a, r, s', terminated) observed and not yet learned from
+        self._pending: tuple[int, int, float, int, bool] | None = None
 
     @property
     def epsilon(self) -> float:
@@ -88,12 +90,37 @@ class QTableAgent:
     def step(
         self, action: int, reward: float, obs: Observation, terminated: bool, truncated: bool
     ) -> dict[str, float]:
-        """Learn from (state, action, reward, next state) and move to the next state.
+        """Learn from (state, action, reward, next state) and move to the next state:
+        :meth:`observe` then :meth:`learn`.
 
         :returns: {"td_error": target - Q(s, a) before the update, "epsilon": after decay}.
         """
-        s, a = self.state, action
+        self.observe(action, reward, obs, terminated, truncated)
+        return self.learn()
+
+    def observe(
+        self, action: int, reward: float, obs: Observation, terminated: bool, truncated: bool
+    ) -> None:
+        """Move to the next state and keep the transition for :meth:`learn`, which must follow
+        before the next observe; :meth:`act` in between acts on the new state with the table and
+        epsilon from before the transition's update."""
+        if self._pending is not None:
+            raise RuntimeError("observe: the previous transition was not learned from")
         s2 = self.bins.encode(obs.deviation)
+        self._pending = (self.state, action, reward, s2, terminated)
+        self.state = s2
+
+    def learn(self) -> dict[str, float]:
+        """The update of the transition :meth:`observe` kept, then epsilon decay.
+
+        :returns: {"td_error": target - Q(s, a) before the update, "epsilon": after decay}.
+        :raises RuntimeError: if no transition is waiting.
+        """
+        pending = self._pending
+        if pending is None:
+            raise RuntimeError("learn: no observed transition to learn from")
+        self._pending = None
+        s, a, reward, s2, terminated = pending
         q = self.q
         q_sa = q[s][a]
         tq = reward if terminated else reward + self._gamma * max(q[s2])
@@ -112,7 +139,6 @@ class QTableAgent:
             new = q_sa + self._lr * (tq - q_sa)
         q[s][a] = new
         self.visits[s][a] += 1
-        self.state = s2
         self.steps += 1
         self.schedule.step()
         return {"td_error": tq - q_sa, "epsilon": self.schedule.value}
@@ -134,7 +160,12 @@ class QTableAgent:
         return PolicyData(kind="qtable", metadata=metadata, weights=weights)
 
     def state_dict(self) -> dict[str, Any]:
-        """Everything needed to resume bit for bit."""
+        """Everything needed to resume bit for bit.
+
+        :raises RuntimeError: between :meth:`observe` and :meth:`learn` (a half-done step).
+        """
+        if self._pending is not None:
+            raise RuntimeError("state_dict: an observed transition is not learned from yet")
         return {
             "kind": self.kind,
             "config": self.config.to_dict(),
@@ -153,7 +184,8 @@ class QTableAgent:
 
         :raises ValueError: if the checkpoint belongs to another kind or config.
         """
-        check_resume(self.kind, self.config.to_dict(), state)
+        theirs = {**state, "config": checkpoint_config(state)}  # older checkpoints: defaults
+        check_resume(self.kind, self.config.to_dict(), theirs)
         shape = (self.config.n_bins, N_ACTIONS)
         for key in ("q", "q_prev", "visits"):
             if np.shape(state[key]) != shape:
@@ -167,3 +199,4 @@ class QTableAgent:
         self.steps = int(state["steps"])
         ls, la = (int(x) for x in state["last_update"])
         self._last = (ls, la)
+        self._pending = None
