@@ -33,10 +33,15 @@ from services.simulator.tracks import load_track
 
 
 class _Learner:
-    """The learner node's frame handling (services/learner/node.py ``_on_frame``), no wire."""
+    """The learner node's frame handling (services/learner/node.py ``_on_frame``), no wire.
 
-    def __init__(self, agent: Any) -> None:
+    With ``act_first`` the action is chosen before the frame's updates, as the node does; in one
+    process nothing overlaps them, so only the order (and so what is learned) changes.
+    """
+
+    def __init__(self, agent: Any, act_first: bool = False) -> None:
         self.agent = agent
+        self.act_first = act_first
         self.subtask = -1
         self.prev_action: int | None = None
         self.steps = 0
@@ -47,19 +52,29 @@ class _Learner:
             self.subtask = frame.subtask
             self.agent.on_subtask_start(frame.subtask)
         obs = Observation(frame.image, frame.deviation)
+        final = frame.terminated or frame.truncated
+        pending = False
         if frame.first or self.prev_action is None:
             self.agent.reset(obs)
         else:
-            self.agent.step(self.prev_action, frame.reward, obs, frame.terminated, frame.truncated)
+            self.agent.observe(
+                self.prev_action, frame.reward, obs, frame.terminated, frame.truncated
+            )
             self.steps += 1
             self.reward += frame.reward
+            pending = True
+            if final or frame.subtask_end or not self.act_first:
+                self.agent.learn()
+                pending = False
         if frame.subtask_end:
             self.agent.on_subtask_end(frame.subtask)
             self.agent.snapshot()  # the node freezes and announces one here
-        if frame.terminated or frame.truncated:
+        if final:
             self.prev_action = None
             return None
         self.prev_action = self.agent.act()
+        if pending:  # act first: the node publishes the command, then learns
+            self.agent.learn()
         return self.prev_action
 
 
@@ -82,7 +97,8 @@ def run(
         }
     )
     sim = resolve_sim(doc)
-    learner = _Learner(make_agent(resolve_learner(doc).config, seed))
+    config = resolve_learner(doc).config
+    learner = _Learner(make_agent(config, seed), act_first=config.act_first)
     phases = [
         Phase(s.track, world_for(sim.world, s), s.steps, dict(s.overrides))
         for s in sim.schedule.subtasks

@@ -1,7 +1,9 @@
 """The learner service: acts on the training env's frames, trains online, serves snapshots.
 
 Zenoh I/O only; the learning is in the agent (:mod:`services.learner.agents`). Callbacks never
-block: they push into one queue that the main loop drains, so frames are handled in order.
+block: they push into one queue that the main loop drains, so frames are handled in order. Per
+frame the agent observes, learns and acts (the paper's order), or with ``act_first`` observes,
+acts, publishes the command and learns while the simulator steps.
 """
 
 from __future__ import annotations
@@ -11,7 +13,7 @@ import logging
 import queue
 import time
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -88,6 +90,8 @@ class LearnerNode:
         self.recent_returns: deque[float] = deque(maxlen=20)
         self.last_loss: float | None = None
         self.done = False
+        self.act_first = settings.config.act_first
+        self.mid_step = False  # a transition observed and not yet learned from
 
     # -- wiring -----------------------------------------------------------------------------
     def run(self, stop: Any) -> int:
@@ -144,9 +148,7 @@ class LearnerNode:
                     cmd_pub.put(self.last_command)
                     continue
                 for ready in self.order.push(frame.seq, frame):
-                    reply = self._on_frame(ready)
-                    if reply is not None:
-                        cmd_pub.put(reply)
+                    self._on_frame(ready, cmd_pub.put)
                 if self.order.gap:
                     self._request_replay()
                 now = time.monotonic()
@@ -160,7 +162,7 @@ class LearnerNode:
             self.log.error("training diverged at step %d: %s; run stopped", self.step, exc)
             return 3
         finally:
-            if not diverged:
+            if not diverged and not self.mid_step:  # never a half-learned step
                 self._checkpoint()
             self._write_stats()
             token.undeclare()
@@ -170,37 +172,44 @@ class LearnerNode:
         return 0
 
     # -- the step ---------------------------------------------------------------------------
-    def _on_frame(self, frame: Frame) -> bytes | None:
-        """Learn from the next frame in seq order and choose the action it asks for."""
+    def _on_frame(self, frame: Frame, send: Callable[[bytes], None]) -> None:
+        """Learn from the next frame in seq order and ``send`` the command it asks for.
+
+        The paper's order learns from the frame's transition, then acts. With ``act_first`` the
+        command is chosen and sent before the updates, which then overlap the simulator's step;
+        a final frame (no command) and a sub-task's last frame are learned from at once, so the
+        snapshot follows the sub-task's last update. Checkpoints come after the frame's updates.
+        """
         self.last_seq = frame.seq
         if frame.subtask != self.subtask:
             self.subtask = frame.subtask
             self.agent.on_subtask_start(frame.subtask)
         obs = Observation(frame.image, frame.deviation)
+        final = frame.terminated or frame.truncated
         if frame.first or self.prev_action is None:
             self.agent.reset(obs)
             self.episode_return = 0.0
         else:
-            metrics = self.agent.step(
+            self.agent.observe(
                 self.prev_action, frame.reward, obs, frame.terminated, frame.truncated
             )
+            self.mid_step = True
             self.step += 1
             self.updates += 1
             self.episode_return += frame.reward
-            loss = metrics.get("loss")
-            if loss is not None:
-                self.last_loss = float(loss)
-        if frame.terminated or frame.truncated:
+            if final or frame.subtask_end or not self.act_first:
+                self._learn()
+        if final:
             self.recent_returns.append(self.episode_return)
         if frame.subtask_end:
             self.agent.on_subtask_end(frame.subtask)
             self._snapshot("subtask_end")
             self._checkpoint()
-        if frame.terminated or frame.truncated:
+        if final:
             self.prev_action = None
             self.last_command = None
             self._maybe_checkpoint(frame)
-            return None
+            return
         action = self.agent.act()
         self.prev_action = action
         left, right = ACTIONS[action]
@@ -214,8 +223,21 @@ class LearnerNode:
                 policy_version=max(self.version, 0),
             )
         )
-        self._maybe_checkpoint(frame)
-        return self.last_command
+        if self.mid_step:  # act first: the updates run while the simulator steps
+            send(self.last_command)
+            self._learn()
+            self._maybe_checkpoint(frame)
+        else:
+            self._maybe_checkpoint(frame)
+            send(self.last_command)
+
+    def _learn(self) -> None:
+        """The updates of the transition the agent observed last (may raise DivergenceError)."""
+        metrics = self.agent.learn()
+        self.mid_step = False
+        loss = metrics.get("loss")
+        if loss is not None:
+            self.last_loss = float(loss)
 
     def _maybe_checkpoint(self, frame: Frame) -> None:
         # At the same training steps as the simulator's checkpoints, so that its journal
