@@ -7,6 +7,12 @@ renders that the simulator node pays inside its timed loop; ``ratio_steady`` aga
 in-process loop without them).
 
     .venv/bin/python bench/end_to_end.py --presets qtable dqn-er --train-steps 2000
+
+``--set FIELD=VALUE`` overrides a learner field in every run (both halves); each ``--compare
+FIELD=VALUE`` runs every preset once more with that override on top, right after the plain run,
+so that an option's effect is measured within one bench run (under the same machine load):
+
+    .venv/bin/python bench/end_to_end.py --presets dqn-er --compare act_first=true
 """
 
 from __future__ import annotations
@@ -15,6 +21,7 @@ import argparse
 import json
 import subprocess
 import sys
+import tomllib
 from pathlib import Path
 from typing import Any
 
@@ -27,14 +34,26 @@ from bench.up_run import UpSpec, run_up
 PRESETS = ("qtable", "qtable-speedy", "dqn-er", "ddqn-er", "dqn-gem", "dqn-agem", "dqn-nsr")
 
 
-def one(preset: str, train_steps: int, eval_steps: int, seed: int = 1) -> dict[str, Any]:
-    """End to end and in process for one preset; the ratio of their rates."""
-    out: dict[str, Any] = {"preset": preset, "load_before": load()}
-    e2e = run_up(UpSpec(preset, train_steps, eval_steps, seed))
+def one(
+    preset: str,
+    train_steps: int,
+    eval_steps: int,
+    seed: int = 1,
+    learner: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """End to end and in process for one preset; the ratio of their rates.
+
+    :param learner: ``[learner]`` overrides of both runs.
+    """
+    learner = dict(learner or {})
+    out: dict[str, Any] = {"preset": preset, "learner": learner, "load_before": load()}
+    e2e = run_up(UpSpec(preset, train_steps, eval_steps, seed, learner=learner))
     out["end_to_end"] = e2e
     # A fresh process each time: the floors are cached per process, and a later preset would
     # otherwise skip the renders the simulator node pays.
     argv = [sys.executable, in_process.__file__, "--preset", preset, "--seed", str(seed)]
+    for name, value in learner.items():
+        argv += ["--set", f"{name}={_toml(value)}"]
     proc = subprocess.run(
         [*argv, "--train-steps", str(train_steps)],
         capture_output=True,
@@ -54,15 +73,50 @@ def one(preset: str, train_steps: int, eval_steps: int, seed: int = 1) -> dict[s
     return out
 
 
-def run(presets: list[str], train_steps: int, eval_steps: int, seed: int = 1) -> dict[str, Any]:
-    """:func:`one` for each preset in turn."""
+def run(
+    presets: list[str],
+    train_steps: int,
+    eval_steps: int,
+    seed: int = 1,
+    learner: dict[str, Any] | None = None,
+    compare: list[dict[str, Any]] | None = None,
+) -> dict[str, Any]:
+    """:func:`one` for each preset in turn, then for each of its ``compare`` variants.
+
+    :param learner: ``[learner]`` overrides of every run.
+    :param compare: extra overrides, one variant each, keyed "PRESET FIELD=VALUE" in the result.
+    """
+    base = dict(learner or {})
+    results: dict[str, Any] = {}
+    for p in presets:
+        results[p] = one(p, train_steps, eval_steps, seed, base)
+        for extra in compare or []:
+            name = " ".join([p, *(f"{k}={_toml(v)}" for k, v in extra.items())])
+            results[name] = one(p, train_steps, eval_steps, seed, {**base, **extra})
     return {
         "bench": "end_to_end",
         "train_steps_per_subtask": train_steps,
         "eval_steps_per_policy": eval_steps,
         "seed": seed,
-        "presets": {p: one(p, train_steps, eval_steps, seed) for p in presets},
+        "learner": base,
+        "presets": results,
     }
+
+
+def _toml(value: Any) -> str:
+    """A TOML scalar (what ``--set`` and a config file's ``[learner]`` table take)."""
+    return json.dumps(value)  # true/false, numbers and quoted strings are the same in TOML
+
+
+def _override(item: str) -> dict[str, Any]:
+    """``FIELD=VALUE`` (a TOML value) as a one-entry mapping."""
+    name, sep, value = item.partition("=")
+    if not sep or not name.strip():
+        raise argparse.ArgumentTypeError(f"{item!r}: expected FIELD=VALUE")
+    try:
+        return {name.strip(): tomllib.loads(f"v = {value}")["v"]}
+    except tomllib.TOMLDecodeError as exc:
+        raise argparse.ArgumentTypeError(f"{item!r}: the value is not TOML: {exc}") from exc
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -71,8 +125,27 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--train-steps", type=int, default=2000, help="steps of each sub-task")
     p.add_argument("--eval-steps", type=int, default=500)
     p.add_argument("--seed", type=int, default=1)
+    p.add_argument(
+        "--set",
+        type=_override,
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="learner override of every run, a TOML value (e.g. act_first=true); repeatable",
+    )
+    p.add_argument(
+        "--compare",
+        type=_override,
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="also run every preset with this learner override on top (after its plain run); "
+        "repeatable, one variant each",
+    )
     args = p.parse_args(argv)
-    print(json.dumps(run(args.presets, args.train_steps, args.eval_steps, args.seed), indent=1))
+    learner = {k: v for item in args.set for k, v in item.items()}
+    doc = run(args.presets, args.train_steps, args.eval_steps, args.seed, learner, args.compare)
+    print(json.dumps(doc, indent=1))
     return 0
 
 
