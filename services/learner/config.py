@@ -16,7 +16,7 @@ QTABLE_UPDATES = ("watkins", "speedy")
 SPEEDY_ALPHAS = ("constant", "azar")
 METHODS = ("none", "er", "gem", "agem", "nsr")
 EPSILON_SCHEDULES = ("inverse-task",)
-LATER_FIELDS: dict[str, Any] = {"act_first": False}
+LATER_FIELDS: dict[str, Any] = {"act_first": False, "reference_period": 1}
 """Fields added after checkpoints were first written, with the value that older code behaved as:
 a checkpoint whose config lacks one was made with that value (see :func:`checkpoint_config`)."""
 

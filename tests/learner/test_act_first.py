@@ -334,3 +334,18 @@ def test_checkpoints_without_the_field_resume_and_other_orders_are_refused(prese
     make_agent(config(preset), seed=2).load_state_dict(old)  # written before act_first existed
     with pytest.raises(ValueError, match="act_first"):
         make_agent(config(preset, act_first=True), seed=2).load_state_dict(a.state_dict())
+
+
+def test_agem_checkpoints_from_before_reference_period_resume():
+    a = make_agent(config("dqn-agem"), seed=1)
+    rng = np.random.default_rng(2)
+    a.on_subtask_start(0)
+    a.reset(random_obs(rng))
+    a.step(a.act(), 0.1, random_obs(rng), False, False)
+    old = a.state_dict()
+    old["config"] = {k: v for k, v in old["config"].items() if k != "reference_period"}
+    for key in ("refs", "ref_age"):  # nor did the strategy keep a reference cache
+        del old["strategy"][key]
+    make_agent(config("dqn-agem"), seed=2).load_state_dict(old)
+    with pytest.raises(ValueError, match="reference_period"):
+        make_agent(config("dqn-agem", reference_period=3), seed=2).load_state_dict(old)
