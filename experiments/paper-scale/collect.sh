@@ -1,0 +1,15 @@
+#!/bin/bash
+# Copy each finished run's results.json and config.json from OUT (default runs/paper-scale) into
+# results/paper-scale/<preset>/seed<k>/ (small files only: no recordings, checkpoints, traces),
+# then regenerate results/paper-scale/report/ from everything there. Run from the repository root.
+set -euo pipefail
+OUT=${OUT:-runs/paper-scale}
+DEST=results/paper-scale
+for r in "$OUT"/*/seed*/results.json; do
+  [ -f "$r" ] || continue
+  run=$(dirname "$r")
+  to=$DEST/$(basename "$(dirname "$run")")/$(basename "$run")
+  mkdir -p "$to"
+  cp "$run/results.json" "$run/config.json" "$to/"
+done
+"${PYTHON:-.venv/bin/python}" -m trackshift report "$DEST" --out "$DEST/report" --no-figures
