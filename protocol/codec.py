@@ -13,7 +13,9 @@ Decoding rejects with `ProtocolError(reason)`: a payload larger than the expecte
 ``MAX_BYTES`` before looking inside (``oversized``), then ``bad_magic``, ``truncated``,
 ``bad_header``, ``wrong_schema``, ``wrong_version``, ``bad_blobs``, ``trailing_bytes``,
 ``missing_field:<name>``, ``bad_field:<name>``, ``not_finite:<name>``. Unknown header fields and
-unknown blobs are ignored, so a newer sender can add fields without breaking older receivers.
+unknown blobs are ignored, so a newer sender can add fields without breaking older receivers;
+a field a type marks ``OPTIONAL`` (added to its version later) may be absent and then takes its
+default, so an older sender still works with newer receivers.
 
 `RejectCounter` counts rejections per (key, reason) and logs them rate-limited; `try_decode`
 combines the two for receivers.
@@ -77,6 +79,13 @@ for _cls in MESSAGE_TYPES:
     assert not _RESERVED & set(_names), f"{_cls.__name__} uses a reserved header name"
     _HEADER_FIELDS[_cls] = tuple(n for n in _names if n not in _cls.BLOBS)
     _BLOB_FIELDS[_cls] = tuple(n for n in _names if n in _cls.BLOBS)
+    _defaults = {
+        f.name
+        for f in dataclasses.fields(_cls)  # type: ignore[arg-type]
+        if f.default is not dataclasses.MISSING
+    }
+    _bad_optional = _cls.OPTIONAL - (set(_HEADER_FIELDS[_cls]) & _defaults)
+    assert not _bad_optional, f"{_cls.__name__}: optional {_bad_optional} lack a default"
 
 _MAX_ANY: Final[int] = max(t.MAX_BYTES for t in MESSAGE_TYPES)
 
@@ -198,6 +207,8 @@ def _decode(payload: object, expected: type[Message] | None) -> Message:
     kwargs: dict[str, Any] = {}
     for name in _HEADER_FIELDS[cls]:
         if name not in header:
+            if name in cls.OPTIONAL:
+                continue  # from a sender that predates the field: the default (null) stands
             raise ProtocolError(f"missing_field:{name}")
         kwargs[name] = header[name]
     for name in _BLOB_FIELDS[cls]:

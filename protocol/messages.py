@@ -176,6 +176,10 @@ class Message:
     BLOBS: ClassVar[dict[str, tuple[int, ...] | None]] = {}
     """Fields carried as raw uint8 bytes after the header: name -> exact shape, or None for a
     1-D blob of any length decoded to ``bytes``."""
+    OPTIONAL: ClassVar[frozenset[str]] = frozenset()
+    """Header fields added to this version later (docs/PROTOCOL.md, "Versioning"): a sender
+    always writes them, a reader takes an absent one as its default (null), so senders from
+    before the field still decode."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -203,12 +207,17 @@ class Frame(Message):
     :param pose: ground-truth (x m, y m, heading rad) of the robot, for logging only.
     :param progress: distance along the track's centre line in m.
     :param sim_time: simulated seconds since the env opened, >= 0.
+    :param applied_action: the action (0..8) the simulator applied in the step that produced
+        this frame, which in realtime mode may be a held one rather than the one commanded;
+        None on a first frame and wherever it is not known (optional on the wire: a frame
+        from a sender that predates the field decodes with None).
     """
 
     SCHEMA: ClassVar[str] = "trackshift.frame"
     VERSION: ClassVar[int] = 1
     MAX_BYTES: ClassVar[int] = 8 * 1024
     BLOBS: ClassVar[dict[str, tuple[int, ...] | None]] = {"image": IMAGE_SHAPE}
+    OPTIONAL: ClassVar[frozenset[str]] = frozenset({"applied_action"})
 
     env: str
     seq: int
@@ -226,6 +235,7 @@ class Frame(Message):
     pose: tuple[float, float, float]
     progress: float
     sim_time: float
+    applied_action: int | None = None
 
     def __post_init__(self) -> None:
         _id("env", self.env)
@@ -270,6 +280,10 @@ class Frame(Message):
         )
         _set(self, "progress", _float("progress", self.progress))
         _set(self, "sim_time", _float("sim_time", self.sim_time, 0.0))
+        if self.applied_action is not None:
+            _int("applied_action", self.applied_action, 0, N_ACTIONS - 1)
+            if self.first:
+                raise _bad("applied_action", "a first frame follows a reset, not an action")
 
     @property
     def final(self) -> bool:

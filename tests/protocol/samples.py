@@ -45,7 +45,10 @@ def frame(**changes: Any) -> Frame:
         pose=(0.1, -0.2, 3.0),
         progress=1.25,
         sim_time=1.4,
+        applied_action=5,
     )
+    if changes.get("first"):
+        fields["applied_action"] = None  # a first frame follows a reset, not an action
     fields.update(changes)
     return Frame(**fields)
 

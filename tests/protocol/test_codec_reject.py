@@ -8,7 +8,7 @@ from typing import Any
 
 import pytest
 
-from protocol.codec import MAX_HEADER_BYTES, decode, encode
+from protocol.codec import MAX_HEADER_BYTES, RejectCounter, decode, encode, try_decode
 from protocol.errors import ProtocolError
 from protocol.messages import (
     Command,
@@ -24,7 +24,7 @@ from protocol.messages import (
 from tests.protocol.samples import frame, raw, raw_text, samples, split
 
 SAMPLES = samples()
-NULLABLE = {"deviation", "loss"}
+NULLABLE = {"deviation", "loss", "applied_action"}
 
 
 def reason_of(payload: bytes, expected: type[Message]) -> str:
@@ -198,7 +198,10 @@ def test_blob_past_the_end_is_truncated() -> None:
 
 # --- fields: presence, type, finiteness, range --------------------------------------------------
 MISSING = [
-    (m, n) for m in SAMPLES for n in split(encode(m))[0] if n not in ("schema", "v", "blobs")
+    (m, n)
+    for m in SAMPLES
+    for n in split(encode(m))[0]
+    if n not in ("schema", "v", "blobs") and n not in type(m).OPTIONAL
 ]
 
 
@@ -246,7 +249,10 @@ def test_not_finite_inside_json_objects(index: int, name: str) -> None:
 @pytest.mark.parametrize("case", _fields(int), ids=_ids)
 def test_int_fields_refuse_other_types(case: tuple[Message, str]) -> None:
     msg, name = case
-    for value in (1.5, 1.0, True, "1", None, [1], {}):
+    values: list[object] = [1.5, 1.0, True, "1", [1], {}]
+    if name not in NULLABLE:
+        values.append(None)
+    for value in values:
         assert reason_of(with_field(msg, name, value), type(msg)) == f"bad_field:{name}"
     assert reason_of(with_field(msg, name, 2**63), type(msg)) == f"bad_field:{name}"
 
@@ -415,3 +421,41 @@ def test_construction_checks_types_too() -> None:
         PolicyAnnounce(-1, "q", 0, 0, "final")
     with pytest.raises(ProtocolError, match="bad_field:eval_steps"):
         EvalResult(0, 0, {"track": "t"}, -1, 0.0, 0, 0.0, 0.0, [0] * 9)
+
+
+# --- Frame.applied_action: optional on the wire, an action index or null ---------------------
+@pytest.mark.parametrize("value", [9, -1, 100, 2**63, 4.0, 2.5, "3", True, False, [1], {"a": 1}])
+def test_applied_action_hostile_values_rejected(value: object) -> None:
+    assert reason_of(with_field(frame(), "applied_action", value), Frame) == (
+        "bad_field:applied_action"
+    )
+    with pytest.raises(ProtocolError, match="bad_field:applied_action"):
+        frame(applied_action=value)
+
+
+def test_applied_action_hostile_values_are_counted_not_fatal() -> None:
+    counter = RejectCounter("test")
+    for value in (9, -1, 1.5, "x"):
+        assert try_decode(with_field(frame(), "applied_action", value), Frame, "k", counter) is None
+    assert counter.as_dict() == {"bad_field:applied_action": 4}
+
+
+def test_applied_action_nan_is_not_an_action() -> None:
+    assert reason_of(with_literal(frame(), "applied_action", "NaN"), Frame) == (
+        "bad_field:applied_action"
+    )
+
+
+def test_applied_action_not_on_a_first_frame() -> None:
+    first = frame(first=True, reward=0.0)
+    assert first.applied_action is None
+    assert reason_of(with_field(first, "applied_action", 3), Frame) == "bad_field:applied_action"
+
+
+def test_frame_without_applied_action_decodes_as_unknown() -> None:
+    """A frame from a sender that predates the field (same version, field absent) decodes."""
+    header, blobs = split(encode(frame()))
+    del header["applied_action"]
+    old = decode(raw(header, blobs), Frame)
+    assert old.applied_action is None
+    assert old == frame(applied_action=None)

@@ -152,3 +152,14 @@ def test_docs_worked_examples_match_the_encoder() -> None:
             chunk = payload[offset : offset + 16].hex()
             line = f"{offset:08x}: " + " ".join(chunk[i : i + 4] for i in range(0, len(chunk), 4))
             assert line in doc, line
+
+
+def test_applied_action_round_trip() -> None:
+    for action in (0, 4, 8, None):
+        f = frame(applied_action=action)
+        header, _ = split(encode(f))
+        assert header["applied_action"] == action  # always written, null when unknown
+        back = decode(encode(f), Frame)
+        assert back.applied_action == action and back == f
+    assert frame(applied_action=3) != frame(applied_action=4)
+    assert Frame.VERSION == 1  # an added field that old receivers may ignore: no new version
