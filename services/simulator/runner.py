@@ -89,7 +89,8 @@ class EnvRunner:
         return self._open_phase()
 
     def apply(self, action: int) -> list[Message]:
-        """Execute ``action`` on the pending frame; the messages to publish, in order.
+        """Execute ``action`` on the pending frame; the messages to publish, in order. The
+        step's frame carries ``action`` as its ``applied_action``.
 
         :raises ValueError: an action outside 0..8 (nothing changes).
         """
@@ -102,7 +103,9 @@ class EnvRunner:
         phase = self.phases[self.phase_index]
         phase_over = phase.steps is not None and self.phase_steps >= phase.steps
         truncated = result.truncated or (phase_over and not result.terminated)
-        frame = self._frame(result, first=False, truncated=truncated, subtask_end=phase_over)
+        frame = self._frame(
+            result, first=False, truncated=truncated, subtask_end=phase_over, applied=int(action)
+        )
         out: list[Message] = [frame]
         if phase_over:
             out += self._close_phase()
@@ -146,7 +149,15 @@ class EnvRunner:
         self.pending = frame
         return frame
 
-    def _frame(self, r: StepResult, *, first: bool, truncated: bool, subtask_end: bool) -> Frame:
+    def _frame(
+        self,
+        r: StepResult,
+        *,
+        first: bool,
+        truncated: bool,
+        subtask_end: bool,
+        applied: int | None = None,
+    ) -> Frame:
         self.seq += 1
         deviation = None if r.deviation is None else float(min(max(r.deviation, 0.0), 100.0))
         return Frame(
@@ -168,6 +179,9 @@ class EnvRunner:
             # The env's own clock: actions executed x the 5 Hz control step, monotonic across
             # episodes and phases (a timeline for recordings).
             sim_time=self.step_count * CONTROL_DT,
+            # Whatever chose it (a fresh command, or the realtime clock's held one): the
+            # action this step really applied, so a learner builds the true transition.
+            applied_action=applied,
         )
 
     def _event(self, kind: str) -> SubtaskEvent:
