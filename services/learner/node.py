@@ -3,7 +3,9 @@
 Zenoh I/O only; the learning is in the agent (:mod:`services.learner.agents`). Callbacks never
 block: they push into one queue that the main loop drains, so frames are handled in order. Per
 frame the agent observes, learns and acts (the paper's order), or with ``act_first`` observes,
-acts, publishes the command and learns while the simulator steps.
+acts, publishes the command and learns while the simulator steps. The observed transition's
+action is the one the frame says the simulator applied (``Frame.applied_action``; on the realtime
+clock a held one when our command came too late), else the one we commanded.
 """
 
 from __future__ import annotations
@@ -84,6 +86,7 @@ class LearnerNode:
         self.last_seq = -1
         self.last_command: bytes | None = None
         self.prev_action: int | None = None
+        self.held_actions = 0  # steps whose applied action was not the one we commanded
         self.step = 0
         self.updates = 0
         self.episode_return = 0.0
@@ -190,9 +193,15 @@ class LearnerNode:
             self.agent.reset(obs)
             self.episode_return = 0.0
         else:
-            self.agent.observe(
-                self.prev_action, frame.reward, obs, frame.terminated, frame.truncated
-            )
+            # The transition's action is the one the simulator applied: on the realtime clock
+            # a late or lost command leaves the previous action held. Unknown (a sender from
+            # before the field): the one we commanded, exact in lockstep.
+            action = self.prev_action
+            if frame.applied_action is not None:
+                if frame.applied_action != action:
+                    self.held_actions += 1
+                action = frame.applied_action
+            self.agent.observe(action, frame.reward, obs, frame.terminated, frame.truncated)
             self.mid_step = True
             self.step += 1
             self.updates += 1
@@ -308,6 +317,7 @@ class LearnerNode:
                 "last_seq": self.last_seq,
                 "last_command": self.last_command,
                 "prev_action": self.prev_action,
+                "held_actions": self.held_actions,
                 "episode_return": self.episode_return,
                 "recent_returns": list(self.recent_returns),
                 "last_loss": self.last_loss,
@@ -332,6 +342,7 @@ class LearnerNode:
                      "prev_action", "episode_return", "last_loss"):  # fmt: skip
             setattr(self, name, state[name])
         self.recent_returns.extend(state["recent_returns"])
+        self.held_actions = state.get("held_actions", 0)  # absent from older checkpoints
         self.order.next_seq = self.last_seq + 1
         for snap in sorted((self.run_dir / "snapshots").glob("v*.snap")):
             payload = snap.read_bytes()
@@ -400,6 +411,7 @@ class LearnerNode:
             self.log,
             steps=self.step,
             updates=self.updates,
+            held_actions=self.held_actions,
         )
 
 
