@@ -54,3 +54,9 @@ def test_realtime_clock_completes_a_run_and_reports_its_ticks(tiny_up, tmp_path)
     # is to 5 Hz is measured by the benchmarks (no wall-clock bound in tests).
     assert clock["ticks"] >= 3 * 15
     assert {"rate_hz", "lateness_p50_s", "lateness_p99_s", "missed_commands"} <= set(clock)
+    # The learner reports the training steps whose applied action (Frame.applied_action) was a
+    # held one other than its command; each of them is a tick that missed its command.
+    learner = json.loads((run_dir / "stats" / "learner.json").read_text())
+    assert type(learner["held_actions"]) is int
+    assert 0 <= learner["held_actions"] <= clock["missed_commands"]
+    assert learner["rejected"] == {}  # the frames with the field decode everywhere
