@@ -8,6 +8,9 @@ Zenoh I/O only; the world is :mod:`services.simulator.sim`, the bookkeeping
   a command, and receivers de-duplicate by ``seq``;
 - **realtime**: every env ticks at 5 Hz on the wall clock; without a fresh command the last one
   holds, as on a real robot, and late commands are counted.
+
+In both, the frame a step produces names the action applied (``Frame.applied_action``, filled
+by :meth:`EnvRunner.apply`), so a driver learns from what happened, not from what it asked for.
 """
 
 from __future__ import annotations
