@@ -4,7 +4,11 @@ Each run is its own ``trackshift up`` subprocess (which picks its own run id and
 ports) writing ``OUT/<preset>/seed<k>/``. The sweep
 
 - resumes: a run whose ``results.json`` exists is skipped (``up`` writes it atomically, last); a
-  run directory without one is a partial run and is cleared and run again;
+  run directory without one is a partial run, which ``up`` resumes from the services'
+  checkpoints (the results equal an uninterrupted run's). ``up`` refuses (exit 2, the run
+  failed, the differences in its log) a partial run of another experiment, e.g. when the sweep's
+  options changed since; ``--fresh`` restores the old behaviour: partial runs are cleared and
+  run from scratch (finished runs are still skipped);
 - goes on after a failure, recording the exit code and the tail of the run's log in
   ``OUT/sweep.json`` (rewritten atomically at every change, so it survives a crash);
 - shows progress (runs done / failed / running / pending, elapsed time) on stderr;
@@ -65,6 +69,8 @@ class SweepConfig:
     """Write ``<out>/report/`` at the end."""
     quiet: bool = False
     """No progress lines."""
+    fresh: bool = False
+    """Clear a partial run's directory and run it from scratch instead of resuming it."""
 
     def __post_init__(self) -> None:
         if not self.presets or any(not p or "/" in p or p.startswith(".") for p in self.presets):
@@ -110,6 +116,8 @@ class RunState:
     elapsed_s: float | None = None
     log_tail: list[str] = field(default_factory=list)
     reason: str = ""
+    resumed: bool = False
+    """Started on a partial run's directory (``up`` resumes it)."""
     proc: subprocess.Popen[bytes] | None = None
     log_file: IO[bytes] | None = None
     t0: float = 0.0
@@ -124,6 +132,7 @@ class RunState:
             "elapsed_s": None if self.elapsed_s is None else round(self.elapsed_s, 3),
             "log": str(self.log),
             "reason": self.reason,
+            "resumed": self.resumed,
             "log_tail": self.log_tail,
         }
 
@@ -192,6 +201,7 @@ class Sweep:
             "jobs": cfg.jobs,
             "overrides": cfg.overrides(),
             "up_command": list(cfg.up_command),
+            "fresh": cfg.fresh,
             "started": self.started_at,
             "elapsed_s": round(time.monotonic() - self.t_start, 3),
             "interrupted": self.interrupted,
@@ -202,13 +212,17 @@ class Sweep:
 
     # -- children -------------------------------------------------------------------------
     def _start(self, s: RunState) -> None:
-        if s.run_dir.exists():
-            # A partial run (no results.json): its checkpoints and logs belong to a dead run.
+        if s.run_dir.exists() and self.cfg.fresh:
+            # --fresh: a partial run (no results.json) starts over.
             shutil.rmtree(s.run_dir)
+        # Otherwise `up` resumes a partial run from its checkpoints (or refuses another
+        # experiment's, naming the differences in the log).
+        s.resumed = s.run_dir.exists()
         s.log.parent.mkdir(parents=True, exist_ok=True)
         argv = [*self.cfg.up_command, "--preset", s.preset, "--seed", str(s.seed)]
         argv += ["--run-dir", str(s.run_dir), "--quiet", *self.cfg.overrides()]
-        s.log_file = open(s.log, "wb")  # noqa: SIM115 (closed in _finish)
+        # Appended to: a resumed run's log keeps the story of its earlier attempts.
+        s.log_file = open(s.log, "ab")  # noqa: SIM115 (closed in _finish)
         s.log_file.write(("$ " + shlex.join(argv) + "\n").encode())
         s.log_file.flush()
         # Its own session: a terminal's Ctrl-C reaches the sweep only, which then stops every
@@ -218,7 +232,8 @@ class Sweep:
         )
         s.status, s.t0 = "running", time.monotonic()
         if not self.cfg.quiet:
-            self.say(f"sweep: started {s.preset} seed {s.seed} (pid {s.proc.pid}) -> {s.run_dir}")
+            how = "resuming" if s.resumed else "started"
+            self.say(f"sweep: {how} {s.preset} seed {s.seed} (pid {s.proc.pid}) -> {s.run_dir}")
 
     def _finish(self, s: RunState, code: int) -> None:
         s.exit_code = code
@@ -361,6 +376,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="the command that runs one experiment (default: this Python's "
         "`-m trackshift up`); split like a shell line",
     )
+    p.add_argument(
+        "--fresh",
+        action="store_true",
+        help="clear partial runs and run them from scratch (default: resume them from their "
+        "checkpoints); finished runs are skipped either way",
+    )
     p.add_argument("--no-report", action="store_true", help="do not write OUT/report/")
     p.add_argument("--quiet", action="store_true", help="only failures and the final summary")
     return p
@@ -392,6 +413,7 @@ def config_from_args(args: argparse.Namespace) -> SweepConfig:
         up_command=up,
         report=not args.no_report,
         quiet=args.quiet,
+        fresh=args.fresh,
     )
 
 

@@ -4,6 +4,15 @@ Starts the simulator, the learner and the evaluator as separate OS processes on 
 the same command a user runs by hand), watches their progress over Zenoh, prints the paper-style
 table at the end and stops everything cleanly, on Ctrl-C too. Exit status: 0 when the run
 completed, 1 when a service failed, 2 for a bad config or option (nothing started), 130 on Ctrl-C.
+
+A run directory is resumable (lockstep): ``up`` again on a partial run (a ``config.json`` and no
+``results.json``, e.g. after Ctrl-C, SIGTERM or a reboot) with the same experiment reuses that
+``config.json``, and so its run id, and the services resume from their checkpoints; the results
+equal an uninterrupted run's. Same experiment means the same resolved document except the run
+id (preset, seed, schedule, steps, world, learner and evaluator settings): a different one is
+refused (exit 2) naming the differences, never mixed into the same directory. ``--fresh``
+clears the directory first (a directory holding files a run does not write is never cleared).
+A realtime run cannot resume: it is refused unless ``--fresh``.
 """
 
 from __future__ import annotations
@@ -12,6 +21,7 @@ import argparse
 import contextlib
 import json
 import queue
+import shutil
 import signal
 import subprocess
 import sys
@@ -21,9 +31,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
-from services.common.config_file import ConfigError, check_document, load_document, merge
+from services.common.config_file import (
+    ConfigError,
+    check_document,
+    load_document,
+    merge,
+    section,
+)
 from services.common.runtime import atomic_write_json
-from trackshift.experiment import resolve_experiment
+from trackshift.experiment import Experiment, resolve_experiment
 
 SERVICES = ("simulator", "learner", "evaluator")
 FATAL_EXITS = (2, 3)
@@ -62,6 +78,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="times a crashed service is restarted (from its checkpoint) before the run is "
         "given up (default 5; 0 = never)",
     )
+    p.add_argument(
+        "--fresh",
+        action="store_true",
+        help="clear the run directory first and start over (default: a partial run of the same "
+        "experiment there is resumed from its checkpoints; another experiment's is refused)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     return p
 
@@ -87,6 +109,134 @@ def experiment_document(args: argparse.Namespace) -> dict[str, Any]:
     if args.algorithm:
         doc = merge(doc, {"learner": {"algorithm": args.algorithm}})
     return doc
+
+
+RUN_ENTRIES = frozenset({"checkpoints", "config.json", "episodes.csv", "logs", "recordings",
+                         "results.json", "snapshots", "state", "stats", "traces"})  # fmt: skip
+"""What a run writes into its directory (besides the services' ``.<name>.*.tmp`` files)."""
+RESUME_STATE = ("checkpoints", "snapshots", "state")
+"""The entries a service resumes from."""
+
+
+def _flatten(value: Any, path: str, out: dict[str, Any]) -> None:
+    if isinstance(value, dict):
+        for key, item in value.items():
+            _flatten(item, f"{path}.{key}" if path else str(key), out)
+    elif isinstance(value, list):
+        for i, item in enumerate(value):
+            _flatten(item, f"{path}[{i}]", out)
+        if not value:
+            out[path] = []
+    else:
+        out[path] = value
+
+
+def document_differences(stored: dict[str, Any], new: dict[str, Any]) -> list[str]:
+    """The fields where two resolved experiment documents differ, the run id left aside, as
+    ``"experiment.seed: 3 in the run directory, 4 now"``."""
+    flat: list[dict[str, Any]] = []
+    for doc in (stored, new):
+        out: dict[str, Any] = {}
+        _flatten(json.loads(json.dumps(doc)), "", out)  # tuples and lists alike, as in JSON
+        out.pop("experiment.run_id", None)
+        flat.append(out)
+    old, now = flat
+    missing = object()
+    diffs = []
+    for key in sorted(set(old) | set(now)):
+        a, b = old.get(key, missing), now.get(key, missing)
+        if a != b:
+            was = "unset" if a is missing else json.dumps(a)
+            becomes = "unset" if b is missing else json.dumps(b)
+            diffs.append(f"{key}: {was} in the run directory, {becomes} now")
+    return diffs
+
+
+def _is_run_entry(path: Path) -> bool:
+    name = path.name
+    return name in RUN_ENTRIES or (name.startswith(".") and name.endswith(".tmp"))
+
+
+def clear_run_dir(run_dir: Path) -> bool:
+    """``--fresh``: remove a run directory; False when there was none.
+
+    :raises ConfigError: it holds something a run does not write (a mistyped ``--run-dir``
+        must not cost anyone their files).
+    """
+    if not run_dir.exists():
+        return False
+    if not run_dir.is_dir():
+        raise ConfigError(f"--run-dir: {run_dir} is not a directory")
+    foreign = sorted(p.name for p in run_dir.iterdir() if not _is_run_entry(p))
+    if foreign:
+        raise ConfigError(
+            f"--fresh: {run_dir} holds files a run does not write ({', '.join(foreign[:5])}); "
+            "not clearing it: remove it yourself or choose another --run-dir"
+        )
+    shutil.rmtree(run_dir)
+    return True
+
+
+def resume_experiment(
+    run_dir: Path, exp: Experiment, run_id_given: str | None = None
+) -> tuple[Experiment, bool]:
+    """The experiment to run in ``run_dir``: ``exp`` in a new directory, or the one stored in
+    the directory's ``config.json`` (its run id with it) when that is the same experiment.
+
+    :param run_id_given: the run id the options or the file asked for, if any: it must then be
+        the stored one.
+    :returns: (experiment, whether a partial run is resumed)
+    :raises ConfigError: the directory holds another experiment (the differences named), a run's
+        files without a config.json, or a realtime run.
+    """
+    config_path = run_dir / "config.json"
+    hint = "choose another --run-dir, or pass --fresh to clear it and start over"
+    if not config_path.is_file():
+        state = [name for name in RESUME_STATE if (run_dir / name).exists()]
+        if state:
+            raise ConfigError(
+                f"{run_dir} holds a run's state ({', '.join(state)}) but no config.json, so "
+                f"which experiment it belongs to is unknown; {hint}"
+            )
+        return exp, False
+    try:
+        stored = resolve_experiment(json.loads(config_path.read_text()))
+    except (OSError, ValueError) as exc:  # ConfigError is a ValueError
+        raise ConfigError(f"{config_path}: not a usable experiment ({exc}); {hint}") from exc
+    problems = document_differences(stored.document, exp.document)
+    if run_id_given is not None and run_id_given != stored.run_id:
+        problems.insert(0, f"run id: {stored.run_id} in the run directory, {run_id_given} now")
+    if problems:
+        more = f"; and {len(problems) - 6} more" if len(problems) > 6 else ""
+        shown = "; ".join(problems[:6]) + more
+        raise ConfigError(f"{run_dir} holds a partial run of another experiment ({shown}); {hint}")
+    if stored.sim.realtime and any((run_dir / n).exists() for n in RESUME_STATE):
+        raise ConfigError(
+            f"{run_dir} holds a partial realtime run, which cannot resume (the wall clock does "
+            f"not checkpoint the training env); {hint}"
+        )
+    return stored, True
+
+
+def resume_note(run_dir: Path, exp: Experiment) -> str:
+    """One line on where a resumed run picks up (the simulator's checkpoint and action log)."""
+    from services.simulator.journal import ACTION_LOG, ActionLog, latest_checkpoint
+
+    total = sum(t.steps for t in exp.sim.schedule.subtasks)
+    head = f"trackshift up: resuming run {exp.run_id} in {run_dir}"
+    ckpt = latest_checkpoint(run_dir / "state") if (run_dir / "state").is_dir() else None
+    if ckpt is None:
+        return f"{head}: no checkpoint yet, training starts at step 0 of {total}"
+    _, _, step, seq = ckpt.stem.split("-")
+    logged = sum(1 for s, _ in ActionLog.read(run_dir / "state" / ACTION_LOG) if s >= int(seq))
+    where = int(step) + logged
+    files = (("learner", "checkpoints/learner.pt"), ("evaluator", "state/evaluator.pkl"))
+    others = [name for name, path in files if (run_dir / path).is_file()]
+    them = f"; the {' and the '.join(others)} from their own checkpoints" if others else ""
+    return (
+        f"{head}: training from step {where} of {total} (simulator checkpoint at step "
+        f"{int(step)} + {logged} logged actions){them}"
+    )
 
 
 @dataclass
@@ -234,18 +384,28 @@ class Monitor:
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(None if argv is None else list(argv))
     try:
-        exp = resolve_experiment(experiment_document(args))
+        doc = experiment_document(args)
+        exp = resolve_experiment(doc)
+        run_dir = Path(args.run_dir or Path("runs") / exp.run_id).resolve()
+        results_path = run_dir / "results.json"
+        if args.fresh:
+            if clear_run_dir(run_dir):
+                print(f"trackshift up: --fresh: cleared {run_dir}", file=sys.stderr)
+        elif results_path.exists():
+            print(f"trackshift up: the run in {run_dir} is already complete", file=sys.stderr)
+            from services.evaluator.results import results_table
+
+            print(results_table(json.loads(results_path.read_text())))
+            return 0
+        else:
+            given = section(doc, "experiment").get("run_id")
+            exp, resumed = resume_experiment(run_dir, exp, given)
+            if resumed:
+                # Always shown, --quiet or not: the run goes on from its checkpoints.
+                print(resume_note(run_dir, exp), file=sys.stderr, flush=True)
     except ConfigError as exc:
         print(f"trackshift up: {exc}", file=sys.stderr)
         return 2
-    run_dir = Path(args.run_dir or Path("runs") / exp.run_id).resolve()
-    results_path = run_dir / "results.json"
-    if results_path.exists():
-        print(f"trackshift up: the run in {run_dir} is already complete", file=sys.stderr)
-        from services.evaluator.results import results_table
-
-        print(results_table(json.loads(results_path.read_text())))
-        return 0
     run_dir.mkdir(parents=True, exist_ok=True)
     config_path = run_dir / "config.json"
     atomic_write_json(config_path, exp.document)
@@ -257,6 +417,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     failed: list[str] = []
     # SIGTERM (a supervisor, `timeout`, compose) stops the run like Ctrl-C: services first.
     signal.signal(signal.SIGTERM, signal.default_int_handler)
+    # And SIGINT always: a shell's background job (`... &`) inherits SIGINT ignored, which would
+    # make `up` deaf to the SIGINT a sweep stops it with (it would be killed after the grace).
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     monitor: Monitor | None = None
     progress = Progress(subtask_count=len(exp.sim.schedule.subtasks))
     try:

@@ -8,6 +8,7 @@ import signal
 import subprocess
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -31,6 +32,8 @@ def _mtimes(out: Path) -> dict[str, int]:
 
 @pytest.mark.timeout(120)
 def test_failures_are_recorded_and_resume_skips_done_runs(tmp_path: Path) -> None:
+    """Done runs are skipped, partial ones handed to `up` as they are (it resumes them), and
+    with ``fresh`` partial ones are cleared first."""
     out = tmp_path / "sweep"
     stale = out / "qtable" / "seed2"
     stale.mkdir(parents=True)
@@ -57,7 +60,14 @@ def test_failures_are_recorded_and_resume_skips_done_runs(tmp_path: Path) -> Non
     failed = by_cell[("broken", 1)]
     assert failed["exit_code"] == 3
     assert any("the learner failed" in line for line in failed["log_tail"])
-    assert not (stale / "leftover.txt").exists()  # the partial run was cleared, then run
+    # the partial run was not cleared: `up` got its directory as it was, to resume it
+    assert (stale / "leftover.txt").read_text() == "from a killed run"
+    assert {k: r["resumed"] for k, r in by_cell.items()} == {
+        ("qtable", 1): False,
+        ("qtable", 2): True,
+        ("broken", 1): False,
+        ("broken", 2): False,
+    }
     argv = json.loads((stale / "config.json").read_text())["argv"]
     assert argv[argv.index("--train-steps") + 1] == "300"
     assert argv[argv.index("--eval-steps") + 1] == "100"
@@ -72,6 +82,18 @@ def test_failures_are_recorded_and_resume_skips_done_runs(tmp_path: Path) -> Non
     assert _mtimes(out) == before
     state = json.loads((out / "sweep.json").read_text())
     assert [r["status"] for r in state["runs"]] == ["skipped", "skipped", "failed", "failed"]
+    assert [r["resumed"] for r in state["runs"]] == [False, False, True, True]
+    # --fresh: the partial (failed) runs are cleared before `up` runs; done runs still skipped
+    marker = out / "broken" / "seed1" / "leftover.txt"
+    marker.write_text("from the failed run")
+    assert Sweep(replace(cfg, fresh=True), say=lambda _m: None).run() == 1
+    assert not marker.exists()
+    assert (marker.parent / "config.json").is_file()  # then run again
+    assert _mtimes(out) == before
+    state = json.loads((out / "sweep.json").read_text())
+    assert state["fresh"] is True
+    assert [r["status"] for r in state["runs"]] == ["skipped", "skipped", "failed", "failed"]
+    assert [r["resumed"] for r in state["runs"]] == [False, False, False, False]
 
 
 @pytest.mark.timeout(120)
