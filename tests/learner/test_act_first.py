@@ -115,8 +115,12 @@ def feed(node: LearnerNode, frames: list[Frame]) -> dict[int, int]:
     return {c.frame_seq: c.action for c in commands}
 
 
-def old_order(agent, frames: list[Frame]) -> dict[int, int]:
-    """The learner node's frame handling before act_first (``step`` then ``act``)."""
+def old_order(agent, frames: list[Frame], taken: dict[int, int] | None = None) -> dict[int, int]:
+    """The learner node's frame handling before act_first (``step`` then ``act``).
+
+    :param taken: frame seq -> the action to learn from for that frame's transition (default:
+        the agent's own previous action).
+    """
     prev, subtask, actions = None, -1, {}
     for f in frames:
         if f.subtask != subtask:
@@ -126,7 +130,8 @@ def old_order(agent, frames: list[Frame]) -> dict[int, int]:
         if f.first or prev is None:
             agent.reset(obs)
         else:
-            agent.step(prev, f.reward, obs, f.terminated, f.truncated)
+            a = prev if taken is None else taken[f.seq]
+            agent.step(a, f.reward, obs, f.terminated, f.truncated)
         if f.subtask_end:
             agent.on_subtask_end(f.subtask)
         if f.terminated or f.truncated:

@@ -19,9 +19,8 @@ from protocol.codec import decode
 from protocol.messages import Command, Frame
 from services.learner.agents import make_agent
 from services.learner.node import LearnerNode
-from services.learner.policy import Observation
 
-from .test_act_first import Sink, assert_same, config, frame_stream, make_node
+from .test_act_first import Sink, assert_same, config, frame_stream, make_node, old_order
 
 Twist = Callable[[int, int], int | None]
 """(seq of the frame, action commanded for the frame before it) -> the frame's applied_action."""
@@ -116,25 +115,9 @@ def test_held_transitions_train_the_agent_as_if_it_had_chosen_them() -> None:
     applied = {seq: a for seq, _c, a, _o in log}
     for use_applied, same in ((True, True), (False, False)):
         ref = make_agent(cfg, seed=8)
-        subtask, prev = -1, None
-        for f in frames:
-            if f.subtask != subtask:
-                subtask = f.subtask
-                ref.on_subtask_start(f.subtask)
-            obs = Observation(f.image, f.deviation)
-            if f.first or prev is None:
-                ref.reset(obs)
-            else:
-                ref.step(applied[f.seq] if use_applied else prev, f.reward, obs, f.terminated,
-                         f.truncated)  # fmt: skip
-            if f.subtask_end:
-                ref.on_subtask_end(f.subtask)
-            if f.terminated or f.truncated:
-                prev = None
-                continue
-            prev = ref.act()
-            if use_applied:
-                assert prev == cmds[f.seq]
+        chosen = old_order(ref, frames, applied if use_applied else None)
+        if use_applied:
+            assert chosen == cmds
         if same:
             assert_same(node.agent.state_dict(), ref.state_dict())
         else:
