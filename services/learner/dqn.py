@@ -27,7 +27,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from services.learner.config import LearnerConfig, checkpoint_config
+from services.learner.config import LearnerConfig
 from services.learner.epsilon import make_schedule
 from services.learner.network import conv_backend, make_network
 from services.learner.policy import (
@@ -286,8 +286,7 @@ class DQNAgent:
 
         :raises ValueError: if the checkpoint belongs to another kind or config.
         """
-        theirs = {**state, "config": checkpoint_config(state)}  # older checkpoints: defaults
-        check_resume(self.kind, self.config.to_dict(), theirs)
+        check_resume(self.kind, self.config.to_dict(), state)
         _load_arrays(self.online, state["online"], "online")
         _load_arrays(self.target, state["target"], "target")
         self.strategy.load_state_dict(state["strategy"])

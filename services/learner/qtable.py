@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from services.learner.config import LearnerConfig, checkpoint_config
+from services.learner.config import LearnerConfig
 from services.learner.epsilon import make_schedule
 from services.learner.policy import (
     N_ACTIONS,
@@ -184,8 +184,7 @@ class QTableAgent:
 
         :raises ValueError: if the checkpoint belongs to another kind or config.
         """
-        theirs = {**state, "config": checkpoint_config(state)}  # older checkpoints: defaults
-        check_resume(self.kind, self.config.to_dict(), theirs)
+        check_resume(self.kind, self.config.to_dict(), state)
         shape = (self.config.n_bins, N_ACTIONS)
         for key in ("q", "q_prev", "visits"):
             if np.shape(state[key]) != shape:
