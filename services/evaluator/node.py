@@ -93,6 +93,11 @@ class EvaluatorNode:
         self.train_order: InOrder[Frame] = InOrder()
         self.train_t0: float | None = None
         self.train_t1: float | None = None
+        # Training wall time of earlier invocations of this run (a resumed run adds them), and
+        # the training steps those invocations' wall time does not cover (an old checkpoint
+        # without the figure): the rate then counts only this invocation's steps.
+        self.train_wall_prior_s = 0.0
+        self.untimed_train_steps = 0
         self.train_steps = 0
         self.eval_steps_done = 0
         self.eval_wall_s = 0.0
@@ -409,6 +414,8 @@ class EvaluatorNode:
             return
         state = {name: getattr(self, name) for name in self.STATE_FIELDS}
         state["format"] = 1
+        state["train_wall_s"] = self._train_wall_s()
+        state["untimed_train_steps"] = self.untimed_train_steps
         atomic_write_bytes(self.run_dir / "state" / "evaluator.pkl", pickle.dumps(state))
 
     def _resume(self) -> bool:
@@ -421,6 +428,11 @@ class EvaluatorNode:
         state = pickle.loads(path.read_bytes())
         for name in self.STATE_FIELDS:
             setattr(self, name, state[name])
+        if "train_wall_s" in state:
+            self.train_wall_prior_s = state["train_wall_s"]
+            self.untimed_train_steps = state["untimed_train_steps"]
+        else:  # written before the wall time was kept: time this invocation's steps only
+            self.untimed_train_steps = self.train_steps
         self.plan.restored()
         self.train_order.next_seq = self.train_last_seq + 1
         self.log.info(
@@ -505,13 +517,21 @@ class EvaluatorNode:
         self._write_episodes()
         return str(path)
 
+    def _train_wall_s(self) -> float:
+        """Training wall time: first training frame to the schedule's end, summed over the
+        invocations of a resumed run (the time it stood stopped is not counted)."""
+        now = time.perf_counter()
+        return self.train_wall_prior_s + (self.train_t1 or now) - (self.train_t0 or now)
+
     def _timing(self) -> dict[str, float | int]:
-        """Wall-clock figures seen from here (first training frame to the schedule's end)."""
-        span = (self.train_t1 or time.perf_counter()) - (self.train_t0 or time.perf_counter())
+        """Wall-clock figures seen from here."""
+        span = self._train_wall_s()
+        timed = self.train_steps - self.untimed_train_steps
         return {
             "train_steps": self.train_steps,
             "train_wall_s": span,
-            "train_steps_per_s": self.train_steps / span if span > 0 else 0.0,
+            "train_steps_per_s": timed / span if span > 0 else 0.0,
+            "train_steps_timed": timed,
             "eval_steps": self.eval_steps_done,
             "eval_wall_s": self.eval_wall_s,
             "eval_steps_per_s": self.eval_steps_done / self.eval_wall_s

@@ -8,6 +8,7 @@ the same seed, every field equal except the wall-clock timing.
 from __future__ import annotations
 
 import json
+import pickle
 import shutil
 import signal
 import subprocess
@@ -88,6 +89,8 @@ def test_interrupted_run_resumes_to_the_results_of_an_uninterrupted_one(tmp_path
             up.wait()
     assert up.returncode == 130, err[-3000:]
     assert not (run_dir / "results.json").exists(), "the run finished before the interrupt"
+    wall_before = pickle.loads((run_dir / "state" / "evaluator.pkl").read_bytes())["train_wall_s"]
+    assert wall_before > 0
     config_before = (run_dir / "config.json").read_text()
     logs_before = {p.name: p.read_bytes() for p in (run_dir / "logs").iterdir()}
     run_id = json.loads(config_before)["experiment"]["run_id"]
@@ -114,6 +117,9 @@ def test_interrupted_run_resumes_to_the_results_of_an_uninterrupted_one(tmp_path
     assert b["run_id"] == run_id
     assert json.loads((run_dir / "config.json").read_text())["experiment"]["run_id"] == run_id
     assert _without_timing(b) == _without_timing(a)
+    # The training wall time adds both invocations' (the rate is not the last invocation's alone).
+    assert b["timing"]["train_wall_s"] > wall_before
+    assert b["timing"]["train_steps_timed"] == b["timing"]["train_steps"]
     # Both invocations' recordings carry the run's one recording id.
     from services.evaluator.recording import read_contents
 
