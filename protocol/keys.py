@@ -28,6 +28,9 @@ PREFIX: Final[str] = "trackshift"
 ID_PATTERN: Final[str] = r"[A-Za-z0-9_-]{1,64}"
 """Allowed run ids, env ids and service names: no ``/``, ``*``, ``$``, ``?``, ``#`` or spaces."""
 
+TRAIN_ENV: Final[str] = "train"
+"""Env id of the training env (the first one when a run trains on several)."""
+
 _ID_RE: Final = re.compile(ID_PATTERN)
 _NUM_RE: Final = re.compile(r"0|[1-9][0-9]{0,18}")
 _INT64_MAX: Final[int] = 2**63 - 1
@@ -51,6 +54,16 @@ def check_id(value: object, what: str) -> str:
         raise ValueError(f"invalid {what} {value!r}: must match {ID_PATTERN}")
     assert isinstance(value, str)
     return value
+
+
+def train_env_id(index: int) -> str:
+    """Env id of training env ``index``: ``train`` for 0 (what a single-env run uses), then
+    ``train-1``, ``train-2``, ... for the further instances a learner acts in at once.
+
+    :param index: the instance's index, an int >= 0.
+    """
+    _check_number(index, "training env index")
+    return TRAIN_ENV if index == 0 else f"{TRAIN_ENV}-{index}"
 
 
 def _check_number(value: object, what: str) -> int:

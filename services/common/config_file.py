@@ -107,3 +107,40 @@ def seed_of(doc: Mapping[str, Any]) -> int:
     if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
         raise ConfigError(f"[experiment].seed: must be a non-negative integer, got {seed!r}")
     return seed
+
+
+MAX_TRAIN_ENVS = 64
+"""Upper bound of ``[experiment].train_envs`` (a typo guard, not a limit of the design)."""
+
+
+def _positive_int(doc: Mapping[str, Any], field: str, default: int, top: int) -> int:
+    value = section(doc, "experiment").get(field, default)
+    if not isinstance(value, int) or isinstance(value, bool) or not 1 <= value <= top:
+        raise ConfigError(f"[experiment].{field}: an integer in 1..{top}, got {value!r}")
+    return value
+
+
+def train_envs(doc: Mapping[str, Any]) -> int:
+    """Training env instances the learner acts in at once (``[experiment].train_envs``, default
+    1): batched inference over their states, one update per environment step, each instance
+    running every sub-task for ``steps // train_envs`` steps (docs/ARCHITECTURE.md, "Several
+    training envs").
+
+    :raises ConfigError: not an integer in 1..`MAX_TRAIN_ENVS`, or more than one env with the
+        realtime clock (its held-command semantics are per env and are not built for a batch).
+    """
+    n = _positive_int(doc, "train_envs", 1, MAX_TRAIN_ENVS)
+    if n > 1 and section(doc, "experiment").get("realtime", False) is True:
+        raise ConfigError("[experiment].train_envs: more than one needs the lockstep clock "
+                          "(realtime = false)")  # fmt: skip
+    return n
+
+
+def sim_processes(doc: Mapping[str, Any]) -> int:
+    """Simulator processes the training envs are spread over (``[experiment].sim_processes``,
+    default 1): process k serves envs k, k + P, k + 2P, ...; process 0 also serves the
+    evaluator's envs.
+
+    :raises ConfigError: not an integer in 1..train_envs.
+    """
+    return _positive_int(doc, "sim_processes", 1, train_envs(doc))
