@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any, Protocol
 
 from services.learner.config import LearnerConfig
@@ -20,6 +21,16 @@ class Agent(Protocol):
     def reset(self, obs: Observation) -> None: ...
     def act(self) -> int: ...
     def greedy(self) -> int: ...
+    def use_env(self, index: int) -> None:
+        """Reset, observe and act in training env ``index`` from now on (its own state; 0 is
+        a single-env run's)."""
+        ...
+
+    def act_batch(self, envs: Sequence[int]) -> list[int]:
+        """Epsilon-greedy actions on the states of ``envs``, at once; leaves the current env
+        unspecified (call ``use_env`` before the next reset or observe)."""
+        ...
+
     def step(
         self, action: int, reward: float, obs: Observation, terminated: bool, truncated: bool
     ) -> dict[str, float]:

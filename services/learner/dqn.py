@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import copy
 import math
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -102,6 +103,7 @@ class DQNAgent:
         self.params = [p for p in self.online.parameters() if p.requires_grad]
         self.schedule = make_schedule(config)
         self.frames = FrameStack(config.frame_stack)
+        self._env_frames = [self.frames]  # one stack per training env (use_env)
         self.strategy = STRATEGIES[config.method](config, self.rng, self.td_loss)
         self.steps = 0  # environment steps learned from
         self.updates = 0  # gradient steps
@@ -158,6 +160,33 @@ class DQNAgent:
         if self.rng.random() < self.schedule.value:
             return int(self.rng.integers(0, N_ACTIONS))
         return self.greedy()
+
+    def use_env(self, index: int) -> None:
+        """Reset, observe and act in training env ``index`` from now on: its own frame stack
+        (a learner acting in several envs at once; env 0's is a single-env run's)."""
+        self.frames = self._env_stack(index)
+
+    def _env_stack(self, index: int) -> FrameStack:
+        while len(self._env_frames) <= index:
+            self._env_frames.append(FrameStack(self.config.frame_stack))
+        return self._env_frames[index]
+
+    def act_batch(self, envs: Sequence[int]) -> list[int]:
+        """Epsilon-greedy actions on the states of ``envs`` (as :meth:`use_env` names them), the
+        greedy ones from one forward pass (batched inference, as Ape-X actors): the exploration
+        draws first, in the order of ``envs``, then the tie-breaks in that order."""
+        eps = self.schedule.value
+        actions: list[int | None] = [
+            int(self.rng.integers(0, N_ACTIONS)) if self.rng.random() < eps else None for _ in envs
+        ]
+        greedy = [j for j, a in enumerate(actions) if a is None]
+        if greedy:
+            x = np.stack([self._env_stack(envs[j]).tensor_array() for j in greedy])
+            with torch.inference_mode(), conv_backend(len(greedy)):
+                q = self.online(torch.from_numpy(x)).numpy()
+            for row, j in enumerate(greedy):
+                actions[j] = greedy_action(q[row], self.rng)
+        return [int(a) for a in actions if a is not None]
 
     # -- episode and sub-task events -----------------------------------------------------------
     def reset(self, obs: Observation) -> None:

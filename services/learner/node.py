@@ -85,6 +85,7 @@ class LearnerNode:
         self.subtask = -1
         self.last_seq = -1
         self.last_command: bytes | None = None
+        self.cmd_pub: Any = None  # the training env's command publisher (_frame_subscribers)
         self.prev_action: int | None = None
         self.held_actions = 0  # steps whose applied action was not the one we commanded
         self.step = 0
@@ -99,17 +100,14 @@ class LearnerNode:
     # -- wiring -----------------------------------------------------------------------------
     def run(self, stop: Any) -> int:
         k = self.keys
-        cmd_pub = publisher(self.session, k.cmd(ENV))
         self.announce_pub = publisher(self.session, k.policy_announce())
         stats_pub = publisher(self.session, k.stats())
-        subs = [
-            self.session.declare_subscriber(
-                k.frame(ENV), lambda s: self.inbox.put(("frame", s.payload.to_bytes()))
-            ),
+        subs = self._frame_subscribers()
+        subs.append(
             self.session.declare_subscriber(
                 k.eval_done(), lambda s: self.inbox.put(("done", s.payload.to_bytes()))
-            ),
-        ]
+            )
+        )
         subs.append(
             self.session.liveliness().declare_subscriber(
                 k.any_alive(),
@@ -143,17 +141,7 @@ class LearnerNode:
                 if kind == "alive":
                     self._on_alive(*payload)
                     continue
-                frame = try_decode(payload, Frame, k.frame(ENV), self.rejects)
-                if frame is None:
-                    continue
-                if frame.seq == self.last_seq and self.last_command is not None:
-                    # The simulator re-sent a frame: our command was lost or late; same again.
-                    cmd_pub.put(self.last_command)
-                    continue
-                for ready in self.order.push(frame.seq, frame):
-                    self._on_frame(ready, cmd_pub.put)
-                if self.order.gap:
-                    self._request_replay()
+                self._on_frame_message(payload)
                 now = time.monotonic()
                 if now - t_stats >= STATS_PERIOD_S:
                     rate = (self.step - steps_at_stats) / (now - t_stats)
@@ -175,6 +163,30 @@ class LearnerNode:
         return 0
 
     # -- the step ---------------------------------------------------------------------------
+    def _frame_subscribers(self) -> list[Any]:
+        """Subscribe to the frames this node acts on (the training env) and open its command
+        publisher."""
+        self.cmd_pub = publisher(self.session, self.keys.cmd(ENV))
+        return [
+            self.session.declare_subscriber(
+                self.keys.frame(ENV), lambda s: self.inbox.put(("frame", s.payload.to_bytes()))
+            )
+        ]
+
+    def _on_frame_message(self, payload: Any) -> None:
+        """A frame's bytes from the inbox: decoded, put in seq order and acted on."""
+        frame = try_decode(payload, Frame, self.keys.frame(ENV), self.rejects)
+        if frame is None:
+            return
+        if frame.seq == self.last_seq and self.last_command is not None:
+            # The simulator re-sent a frame: our command was lost or late; same again.
+            self.cmd_pub.put(self.last_command)
+            return
+        for ready in self.order.push(frame.seq, frame):
+            self._on_frame(ready, self.cmd_pub.put)
+        if self.order.gap:
+            self._request_replay()
+
     def _on_frame(self, frame: Frame, send: Callable[[bytes], None]) -> None:
         """Learn from the next frame in seq order and ``send`` the command it asks for.
 
@@ -422,5 +434,21 @@ def main(argv: Sequence[str] | None = None) -> int:
         "Train online on the training env's frames over Zenoh.",
         argv,
         resolve,
-        LearnerNode,
+        make_node,
     )
+
+
+def make_node(
+    session: zenoh.Session,
+    keys: Keys,
+    settings: LearnerSettings,
+    run_dir: Path | None,
+    log: logging.Logger,
+    checkpoint_every: int = CHECKPOINT_EVERY,
+) -> LearnerNode:
+    """The node for the settings: one training env, or several acted in at once."""
+    if settings.train_envs > 1:
+        from services.learner.vector_node import VectorLearnerNode
+
+        return VectorLearnerNode(session, keys, settings, run_dir, log, checkpoint_every)
+    return LearnerNode(session, keys, settings, run_dir, log, checkpoint_every)

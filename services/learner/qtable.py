@@ -14,6 +14,7 @@ each); they become numpy arrays in snapshots and checkpoints.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -58,6 +59,8 @@ class QTableAgent:
         self._lr = config.lr
         self._gamma = config.gamma
         self._last = (-1, -1)  # entry of the previous update (speedy's Q_prev bookkeeping)
+        self._env = 0  # the training env acted in (use_env); the others' states wait here
+        self._env_states = [0]
         # (s, a, r, s', terminated) observed and not yet learned from
         self._pending: tuple[int, int, float, int, bool] | None = None
 
@@ -86,6 +89,23 @@ class QTableAgent:
     def greedy(self) -> int:
         """The greedy action on the current state (epsilon = 0), ties broken at random."""
         return greedy_action(self.q[self.state], self.rng)
+
+    def use_env(self, index: int) -> None:
+        """Reset, observe and act in training env ``index`` from now on (its own state)."""
+        self._env_states[self._env] = self.state
+        while len(self._env_states) <= index:
+            self._env_states.append(0)
+        self._env = index
+        self.state = self._env_states[index]
+
+    def act_batch(self, envs: Sequence[int]) -> list[int]:
+        """Epsilon-greedy actions on the states of ``envs``, one after the other (a table lookup
+        gains nothing from batching)."""
+        actions = []
+        for index in envs:
+            self.use_env(index)
+            actions.append(self.act())
+        return actions
 
     def step(
         self, action: int, reward: float, obs: Observation, terminated: bool, truncated: bool

@@ -9,7 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from services.common.config_file import ConfigError, section, seed_of
+from services.common.config_file import ConfigError, section, seed_of, train_envs
 from services.learner.config import ConfigError as LearnerConfigError
 from services.learner.config import LearnerConfig
 from services.learner.presets import get_preset
@@ -25,6 +25,9 @@ class LearnerSettings:
     """The preset with the ``[learner]`` overrides applied, validated."""
     seed: int
     """Seed of the agent's generators (exploration, initial weights, replay sampling)."""
+    train_envs: int = 1
+    """Training envs acted in at once (``[experiment].train_envs``): batched inference, one
+    update per environment step (:mod:`services.learner.rounds`)."""
 
 
 def resolve(doc: dict[str, Any]) -> LearnerSettings:
@@ -45,4 +48,10 @@ def resolve(doc: dict[str, Any]) -> LearnerSettings:
         raise ConfigError(f"{where}: {str(exc).split(': ', 1)[-1]}") from exc
     except (ValueError, TypeError, KeyError) as exc:
         raise ConfigError(f"[learner]: {exc}") from exc
-    return LearnerSettings(str(name), config, seed)
+    envs = train_envs(doc)
+    if envs > 1 and config.act_first:
+        raise ConfigError(
+            "[learner].act_first: not with [experiment].train_envs > 1 (the envs' rounds "
+            "learn, then act for all at once)"
+        )
+    return LearnerSettings(str(name), config, seed, envs)
