@@ -527,7 +527,7 @@ class EvaluatorNode:
         """Wall-clock figures seen from here."""
         span = self._train_wall_s()
         timed = self.train_steps - self.untimed_train_steps
-        return {
+        timing: dict[str, float | int] = {
             "train_steps": self.train_steps,
             "train_wall_s": span,
             "train_steps_per_s": timed / span if span > 0 else 0.0,
@@ -538,6 +538,11 @@ class EvaluatorNode:
             if self.eval_wall_s
             else 0.0,
         }
+        n = self.settings.train_envs
+        if n > 1:  # the first env's steps are counted here; the others run in step with it
+            timing["train_envs"] = n
+            timing["env_steps_per_s"] = n * timing["train_steps_per_s"]
+        return timing
 
     def _write_episodes(self) -> None:
         assert self.run_dir is not None

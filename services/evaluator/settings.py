@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from services.common.config_file import ConfigError, section, seed_of
+from services.common.config_file import ConfigError, section, seed_of, train_envs
 
 
 @dataclass(frozen=True)
@@ -26,6 +26,10 @@ class EvaluatorSettings:
     ``[learner].snapshot_period`` steps); 0 = none."""
     record: bool = True
     """Write the Rerun recording (``recordings/*.rrd`` in the run directory)."""
+    train_envs: int = 1
+    """Training envs the learner acts in (``[experiment].train_envs``). The history metrics and
+    episodes come from the first (``train``); the others run the same schedule in step with it
+    and count in the timing's ``env_steps_per_s``."""
 
 
 def resolve(doc: dict[str, Any]) -> EvaluatorSettings:
@@ -56,4 +60,4 @@ def resolve(doc: dict[str, Any]) -> EvaluatorSettings:
     curve = ev.get("curve_steps", 1000)
     if not isinstance(curve, int) or isinstance(curve, bool) or curve < 0:
         raise ConfigError(f"[evaluator].curve_steps: must be an integer >= 0, got {curve!r}")
-    return EvaluatorSettings(preset, seed, steps, matrix, curve, record)
+    return EvaluatorSettings(preset, seed, steps, matrix, curve, record, train_envs(doc))
