@@ -147,6 +147,8 @@ def run_service(
     argv: Sequence[str] | None,
     resolve: Callable[[dict[str, Any]], S],
     make_node: Callable[[Any, Keys, S, Path | None, logging.Logger, int], Node],
+    add_args: Callable[[argparse.ArgumentParser], None] | None = None,
+    apply_args: Callable[[S, argparse.Namespace], S] | None = None,
 ) -> int:
     """The life of a service process, the same for all three.
 
@@ -160,16 +162,25 @@ def run_service(
     :param resolve: the service's settings from the document.
     :param make_node: builds the node from (session, keys, settings, run_dir, log, checkpoint
         period).
+    :param add_args: adds the service's own flags to the shared ones (None: none).
+    :param apply_args: the settings with those flags applied, e.g.
+        ``dataclasses.replace(settings, shard=args.shard)``; a `ConfigError` it raises exits 2
+        like a bad file (None: the settings as resolved).
     """
     from protocol.keys import Keys
     from protocol.session import open_session, zenoh_config
 
-    args = service_parser(name, description).parse_args(None if argv is None else list(argv))
+    parser = service_parser(name, description)
+    if add_args is not None:
+        add_args(parser)
+    args = parser.parse_args(None if argv is None else list(argv))
     log = setup_logging(name, args.log_level)
     try:
         doc = load_service_document(args)
         keys = Keys(run_id_of(doc))
         settings = resolve(doc)
+        if apply_args is not None:
+            settings = apply_args(settings, args)
         every = checkpoint_every(doc)
         config = zenoh_config(
             mode=args.mode, connect=args.connect, listen=args.listen, config_file=args.zenoh_config
