@@ -11,10 +11,18 @@ Zenoh I/O only; the world is :mod:`services.simulator.sim`, the bookkeeping
 
 In both, the frame a step produces names the action applied (``Frame.applied_action``, filled
 by :meth:`EnvRunner.apply`), so a driver learns from what happened, not from what it asked for.
+
+Several training envs (``[experiment].train_envs`` = N > 1, lockstep only) are spread over
+``sim_processes`` = P processes: shard k (``--shard k``) serves the envs i with i % P == k, each
+running the whole schedule with ``steps // N`` steps a sub-task. Shard 0 is the simulator of a
+one-env run (the evaluator's envs, token ``alive/simulator``); shard k > 0 serves only its
+training envs (token ``alive/simulator-k``, no control queryable). With N > 1 the training envs
+are not checkpointed, not logged and not replayed.
 """
 
 from __future__ import annotations
 
+import argparse
 import logging
 import queue
 import time
@@ -27,7 +35,7 @@ import zenoh
 
 from protocol.codec import RejectCounter, encode, try_decode
 from protocol.errors import ProtocolError
-from protocol.keys import Keys
+from protocol.keys import Keys, train_env_id
 from protocol.messages import Command, EnvControl, EnvControlReply, Frame, RunDone, SubtaskEvent
 from protocol.session import publisher
 from services.common.runtime import (
@@ -46,7 +54,7 @@ from services.simulator.journal import (
 )
 from services.simulator.runner import CONTROL_DT, EnvRunner, Message, Phase
 from services.simulator.schedule import SubTask
-from services.simulator.settings import SimSettings, resolve, world_for
+from services.simulator.settings import SimSettings, resolve, with_shard, world_for
 from services.simulator.tracks import load_track
 
 TRAIN = "train"
@@ -54,7 +62,7 @@ WAIT_FOR = ("learner", "evaluator")
 
 
 class SimulatorNode:
-    """Serves the training env (the schedule) and the evaluator's envs.
+    """Serves the training env(s) of its shard (the schedule) and, shard 0, the evaluator's envs.
 
     :param session: an open Zenoh session (closed by the caller).
     :param keys: the run's keys.
@@ -83,6 +91,7 @@ class SimulatorNode:
         self.frame_pubs: dict[str, Any] = {}
         self.event_pubs: dict[str, Any] = {}
         self.alive: set[str] = set()
+        self.training_started = False
         self.done = False
         self.stale = 0
         # crash recovery (lockstep): checkpoints and the action log on disk
@@ -101,10 +110,17 @@ class SimulatorNode:
     def run(self, stop: Any) -> int:
         self._render_floors()
         k = self.keys
+        shard = self.settings.shard
+        # Shard 0 takes every env's commands (the evaluator's envs are opened at run time);
+        # another shard only those of its own training envs.
+        cmd_keys = [k.any_cmd()] if shard == 0 else [k.cmd(e) for e in self._own_train_ids()]
         subs = [
-            self.session.declare_subscriber(
-                k.any_cmd(),
-                lambda s: self.inbox.put(("cmd", str(s.key_expr), s.payload.to_bytes())),
+            *(
+                self.session.declare_subscriber(
+                    key,
+                    lambda s: self.inbox.put(("cmd", str(s.key_expr), s.payload.to_bytes())),
+                )
+                for key in cmd_keys
             ),
             self.session.declare_subscriber(
                 k.eval_done(), lambda s: self.inbox.put(("done", "", s.payload.to_bytes()))
@@ -113,16 +129,30 @@ class SimulatorNode:
                 k.any_alive(), self._on_alive, history=True
             ),
         ]
-        queryable = self.session.declare_queryable(
-            k.control(), lambda q: self.inbox.put(("control", "", q))
+        queryable = (
+            self.session.declare_queryable(
+                k.control(), lambda q: self.inbox.put(("control", "", q))
+            )
+            if shard == 0
+            else None
         )
-        token = self.session.liveliness().declare_token(k.alive("simulator"))
+        token = self.session.liveliness().declare_token(k.alive(self.service_name))
         self.log.info(
             "simulator up: run %s, %d sub-tasks, %s clock",
             k.run_id,
             len(self.settings.schedule.subtasks),
             "realtime" if self.settings.realtime else "lockstep",
         )
+        if self.settings.train_envs > 1:
+            self.log.info(
+                "shard %d of %d: training envs %s of %d, %s steps per sub-task each; no crash "
+                "recovery of the training envs",
+                shard,
+                self.settings.sim_processes,
+                ", ".join(self._own_train_ids()),
+                self.settings.train_envs,
+                "/".join(str(t.steps) for t in self.settings.env_schedule().subtasks),
+            )
         try:
             if self.settings.realtime:
                 self._loop_realtime(stop)
@@ -131,7 +161,8 @@ class SimulatorNode:
         finally:
             self._write_stats()
             token.undeclare()
-            queryable.undeclare()
+            if queryable is not None:
+                queryable.undeclare()
             for s in subs:
                 s.undeclare()
         return 0
@@ -148,7 +179,27 @@ class SimulatorNode:
     def _on_alive(self, sample: zenoh.Sample) -> None:
         self.inbox.put(("alive", str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT))
 
-    def _train_runner(self) -> EnvRunner:
+    @property
+    def service_name(self) -> str:
+        """The liveliness token's and the stats file's name: ``simulator`` for shard 0, else
+        ``simulator-<shard>``."""
+        shard = self.settings.shard
+        return "simulator" if shard == 0 else f"simulator-{shard}"
+
+    def _train_ids(self) -> set[str]:
+        """Every training env id of the run, whichever shard serves it."""
+        return {train_env_id(i) for i in range(self.settings.train_envs)}
+
+    def _own_train_ids(self) -> list[str]:
+        return [train_env_id(i) for i in self.settings.shard_envs()]
+
+    def _train_runner(self, index: int = 0) -> EnvRunner:
+        """Training env ``index``'s runner: every sub-task for ``steps // train_envs`` steps.
+
+        Env 0 is the one-env run's (id ``train``, the experiment's seed, stream ``train``);
+        env i > 0 is seeded from the same seed on its own stream (its id), so its worlds
+        differ from env 0's and are reproducible.
+        """
         phases = [
             # Overrides as plain data (lists, not tuples): they travel in sub-task events.
             Phase(
@@ -157,9 +208,12 @@ class SimulatorNode:
                 sub.steps,
                 sub.to_data().get("overrides", {}),
             )
-            for sub in self.settings.schedule.subtasks
+            for sub in self.settings.env_schedule().subtasks
         ]
-        return EnvRunner(TRAIN, phases, self.settings.seed, announce=True)
+        if index == 0:
+            return EnvRunner(TRAIN, phases, self.settings.seed, announce=True)
+        env = train_env_id(index)
+        return EnvRunner(env, phases, self.settings.seed, announce=True, stream=env)
 
     # -- lockstep ---------------------------------------------------------------------------
     def _loop_lockstep(self, stop: Any) -> None:
@@ -209,7 +263,7 @@ class SimulatorNode:
                         self.late += 1  # it answers a frame that has already been stepped past
             elif kind:
                 self._handle_other(kind, key, payload)
-            if TRAIN in self.envs and next_tick is None:
+            if self.training_started and next_tick is None:
                 next_tick = time.perf_counter() + CONTROL_DT
             if next_tick is not None and time.perf_counter() >= next_tick:
                 t = time.perf_counter()
@@ -246,6 +300,8 @@ class SimulatorNode:
             self.rejects.reject(key, "env_mismatch")
             return None
         if env not in self.envs:
+            if env in self._train_ids() - set(self._own_train_ids()):
+                return None  # another shard's training env: its commands are not ours
             self.rejects.reject(key, "unknown_env")
             return None
         return cmd
@@ -261,7 +317,7 @@ class SimulatorNode:
                 self.alive.add(service)
             else:
                 self.alive.discard(service)
-            if TRAIN not in self.envs and self.wait_for <= self.alive:
+            if not self.training_started and self.wait_for <= self.alive:
                 self.log.info("%s present: starting the schedule", ", ".join(sorted(self.alive)))
                 self._start_training()
         elif kind == "control":
@@ -278,14 +334,19 @@ class SimulatorNode:
         replay: list[Message] = []
         if request is None:
             reply = EnvControlReply(env="-", ok=False, error="malformed request")
-        elif request.env == TRAIN and request.op != "replay":
+        elif request.env in self._train_ids() and request.op != "replay":
             reply = EnvControlReply(env=request.env, ok=False, error="the training env is mine")
         elif request.op == "close":
             self.envs.pop(request.env, None)
             reply = EnvControlReply(env=request.env, ok=True, error="")
         elif request.op == "replay":
             live = self.envs.get(TRAIN)
-            if request.env != TRAIN or live is None or self.state_dir is None:
+            if self.settings.train_envs > 1:
+                # No checkpoints nor action log to regenerate frames from.
+                reply = EnvControlReply(
+                    env=request.env, ok=False, error="replay needs train_envs = 1"
+                )
+            elif request.env != TRAIN or live is None or self.state_dir is None:
                 reply = EnvControlReply(
                     env=request.env,
                     ok=False,
@@ -320,7 +381,15 @@ class SimulatorNode:
 
     # -- crash recovery ---------------------------------------------------------------------
     def _start_training(self) -> None:
-        """Open the training env: from its checkpoint and action log when a run is resumed."""
+        """Open the training env: from its checkpoint and action log when a run is resumed.
+        With several training envs, open this shard's afresh (no recovery)."""
+        self.training_started = True
+        if self.settings.train_envs > 1:
+            for index in self.settings.shard_envs():
+                runner = self._train_runner(index)
+                self._add_env(runner)
+                self._publish(runner, runner.start())
+            return
         ckpt = latest_checkpoint(self.state_dir) if self.state_dir is not None else None
         recover = ckpt is not None and not self.settings.realtime
         if recover:
@@ -358,7 +427,8 @@ class SimulatorNode:
                 self._checkpoint(runner)
 
     def _step(self, runner: EnvRunner, action: int) -> None:
-        """Apply a lockstep command: logged first, so a restart can re-apply it."""
+        """Apply a lockstep command: logged first, so a restart can re-apply it (one training
+        env only: the action log exists only then)."""
         train = runner.env_id == TRAIN
         if train and self.action_log is not None:
             assert runner.pending is not None
@@ -366,7 +436,12 @@ class SimulatorNode:
         before = runner.step_count
         self._publish(runner, runner.apply(action))
         every = self.settings.checkpoint_every
-        if train and runner.step_count != before and runner.step_count % every == 0:
+        if (
+            train
+            and self.action_log is not None
+            and runner.step_count != before
+            and runner.step_count % every == 0
+        ):
             self._checkpoint(runner)
 
     def _checkpoint(self, runner: EnvRunner) -> None:
@@ -413,10 +488,15 @@ class SimulatorNode:
 
     def _write_stats(self) -> None:
         extra: dict[str, Any] = {"stale_commands": self.stale}
+        if self.settings.train_envs > 1:
+            extra["shard"] = self.settings.shard
+            extra["train_envs"] = self._own_train_ids()
         if self.settings.realtime:
             extra["realtime"] = self.tick_stats()
             self.log.info("realtime clock: %s", extra["realtime"])
-        write_service_stats(self.run_dir, "simulator", self.rejects.as_dict(), self.log, **extra)
+        write_service_stats(
+            self.run_dir, self.service_name, self.rejects.as_dict(), self.log, **extra
+        )
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -429,4 +509,17 @@ def main(argv: Sequence[str] | None = None) -> int:
         lambda session, keys, settings, run_dir, log, _every: SimulatorNode(
             session, keys, settings, run_dir, log
         ),
+        add_args=_add_shard_flag,
+        apply_args=lambda settings, args: with_shard(settings, args.shard),
+    )
+
+
+def _add_shard_flag(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--shard",
+        type=int,
+        default=0,
+        metavar="K",
+        help="this process's share of the training envs when [experiment].sim_processes > 1: "
+        "envs i with i %% sim_processes == K (default 0, which also serves the evaluator)",
     )

@@ -6,10 +6,17 @@ scene or override before any process starts (``trackshift up`` calls :func:`reso
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
-from services.common.config_file import ConfigError, checkpoint_every, section, seed_of
+from services.common.config_file import (
+    ConfigError,
+    checkpoint_every,
+    section,
+    seed_of,
+    sim_processes,
+    train_envs,
+)
 from services.simulator.schedule import Schedule, SubTask, named_schedule, parse_schedule
 from services.simulator.world import WorldConfig, apply_overrides, named_world
 
@@ -32,6 +39,37 @@ class SimSettings:
     """Lockstep: seconds without a command after which the pending frame is published again."""
     checkpoint_every: int = 5000
     """Training steps between checkpoints of the training env (crash recovery)."""
+    train_envs: int = 1
+    """Training env instances (``[experiment].train_envs``), ids ``train_env_id(0..N-1)``; each
+    runs the whole schedule with every sub-task's steps divided by N (:meth:`env_schedule`).
+    More than one: lockstep only, and no crash recovery of the training envs."""
+    sim_processes: int = 1
+    """Simulator processes (shards) the training envs are spread over
+    (``[experiment].sim_processes``, 1..train_envs): shard k serves envs i with i % P == k."""
+    shard: int = 0
+    """This process's shard (the ``--shard`` flag, 0..sim_processes-1). Shard 0 also serves the
+    evaluator's envs (the control queryable); the others serve only their training envs."""
+
+    def env_schedule(self) -> Schedule:
+        """The schedule each training env runs: every sub-task for ``steps // train_envs``
+        steps, so the envs together train about the schedule's steps (the schedule itself
+        for one env)."""
+        if self.train_envs == 1:
+            return self.schedule
+        subtasks = tuple(
+            replace(sub, steps=env_steps(sub.steps, self.train_envs))
+            for sub in self.schedule.subtasks
+        )
+        return Schedule(self.schedule.name, subtasks)
+
+    def shard_envs(self) -> list[int]:
+        """Indices of the training envs this shard serves (``i % sim_processes == shard``)."""
+        return [i for i in range(self.train_envs) if i % self.sim_processes == self.shard]
+
+
+def env_steps(steps: int, envs: int) -> int:
+    """Steps of one sub-task in each of ``envs`` training envs: ``steps // envs``."""
+    return steps // envs
 
 
 def resolve(doc: dict[str, Any]) -> SimSettings:
@@ -67,7 +105,35 @@ def resolve(doc: dict[str, Any]) -> SimSettings:
         except (ValueError, TypeError, KeyError) as exc:
             raise ConfigError(f"schedule sub-task {i} ({sub.track}): {exc}") from exc
     every = checkpoint_every(doc)
-    return SimSettings(seed, str(world_name), world, schedule, realtime, float(resend), every)
+    n_envs = train_envs(doc)
+    n_procs = sim_processes(doc)
+    for i, sub in enumerate(schedule.subtasks):
+        if env_steps(sub.steps, n_envs) < 1:
+            raise ConfigError(
+                f"[experiment].train_envs: {n_envs} envs leave sub-task {i} ({sub.track}) "
+                f"less than one step each (its steps {sub.steps}, from [experiment].train_steps "
+                "or the schedule, are divided among the envs)"
+            )
+    return SimSettings(
+        seed, str(world_name), world, schedule, realtime, float(resend), every, n_envs, n_procs
+    )
+
+
+def with_shard(settings: SimSettings, shard: int) -> SimSettings:
+    """``settings`` for simulator process ``shard``.
+
+    :raises ConfigError: ``shard`` outside 0..sim_processes-1.
+    """
+    if (
+        isinstance(shard, bool)
+        or not isinstance(shard, int)
+        or not 0 <= shard < settings.sim_processes
+    ):
+        raise ConfigError(
+            f"--shard: {shard!r} is not a shard of this experiment: [experiment].sim_processes "
+            f"is {settings.sim_processes}, so shards are 0..{settings.sim_processes - 1}"
+        )
+    return replace(settings, shard=shard)
 
 
 def _schedule(doc: dict[str, Any], spec: Any) -> Schedule:
