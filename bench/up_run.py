@@ -46,11 +46,17 @@ class UpSpec:
     """Learning-curve evaluation steps (0: none, the benchmark measures the loop alone)."""
     learner: dict[str, Any] = field(default_factory=dict)
     """``[learner]`` overrides."""
+    experiment: dict[str, Any] = field(default_factory=dict)
+    """Further ``[experiment]`` fields (e.g. ``train_envs``, ``sim_processes``)."""
 
 
 def config_toml(spec: UpSpec) -> str:
     """The experiment file of ``spec`` (the options ``up`` has no flag for)."""
-    lines = [
+    lines = []
+    if spec.experiment:
+        lines.append("[experiment]")
+        lines += [f"{k} = {json.dumps(v)}" for k, v in spec.experiment.items()]
+    lines += [
         "[evaluator]",
         f"matrix = {'true' if spec.matrix else 'false'}",
         f"curve_steps = {spec.curve_steps}",
