@@ -34,3 +34,15 @@ def test_exit_status_follows_failed_pieces(monkeypatch, capsys, pieces, code):
     assert bench.main(["--quick"]) == code
     err = capsys.readouterr().err
     assert ("pieces failed: sb3" in err) == (code == 1)
+
+
+def test_the_scaling_target_is_the_ratio_of_n_4_to_n_1_and_a_failed_run_is_a_failed_piece():
+    runs = [{"train_envs": 1, "steps_per_s": 100.0}, {"train_envs": 4, "steps_per_s": 150.0}]
+    (row,) = [r for r in bench.targets(_doc(scaling={"runs": runs})) if "N = 4" in r["target"]]
+    assert row["met"] is False and row["measured"].startswith("1.50x")
+    runs[1]["steps_per_s"] = 210.0
+    (row,) = [r for r in bench.targets(_doc(scaling={"runs": runs})) if "N = 4" in r["target"]]
+    assert row["met"] is True
+    (row,) = [r for r in bench.targets(_doc()) if "N = 4" in r["target"]]
+    assert row["met"] is None  # not measured
+    assert bench.failed_pieces(_doc(scaling={"runs": runs, "errors": [4]})) == ["scaling"]

@@ -56,9 +56,14 @@ class Budgets:
     """Profile the services with py-spy."""
     paper: bool
     """Run the paper protocol (150,000 + 15,000 steps) with the Q-table."""
+    scaling_envs: tuple[int, ...] = (1, 2, 4, 8)
+    """Training envs N of the scaling piece (dqn-er; the first is the ratios' base)."""
+    scaling_steps: int = 1000
+    """Training steps a sub-task of each scaling run, over all its envs."""
 
 
-QUICK = Budgets(1000, 300, 1000, 300, 100, 100, 5, 300, profile=False, paper=False)
+QUICK = Budgets(1000, 300, 1000, 300, 100, 100, 5, 300, profile=False, paper=False,
+                scaling_envs=(1, 2), scaling_steps=100)  # fmt: skip
 FULL = Budgets(10_000, 2000, 20_000, 5000, 1000, 500, 100, 3000, profile=True, paper=True)
 
 
@@ -232,7 +237,20 @@ def targets(doc: dict[str, Any]) -> list[dict[str, Any]]:
                 sb3.get("command", ""),
             )
         )
-    rows.append(_row("N = 4 envs >= 2x N = 1", "not measured", None, "", "not built yet"))
+    scaling = {r.get("train_envs"): r for r in _get(doc, "scaling", "runs") or []}
+    base, four = _get(scaling, 1, "steps_per_s"), _get(scaling, 4, "steps_per_s")
+    figures = ", ".join(
+        f"N={n} {r['steps_per_s']:.0f}" for n, r in scaling.items() if r.get("steps_per_s")
+    )
+    rows.append(
+        _row(
+            "N = 4 envs >= 2x N = 1 (dqn-er)",
+            f"{four / base:.2f}x ({figures} steps/s)" if base and four else figures or None,
+            four / base >= 2.0 if base and four else None,
+            _get(doc, "scaling", "command") or "",
+            "all envs' steps a second; the simulators one process per env",
+        )
+    )
     return rows
 
 
@@ -295,7 +313,8 @@ def failed_pieces(doc: dict[str, Any]) -> list[str]:
     return [
         k
         for k, v in doc.items()
-        if isinstance(v, dict) and ("error" in v or (k == "end_to_end" and v.get("errors")))
+        if isinstance(v, dict)
+        and ("error" in v or (k in ("end_to_end", "scaling") and v.get("errors")))
     ]
 
 
@@ -329,6 +348,11 @@ def run_all(b: Budgets, presets: Sequence[str]) -> dict[str, Any]:
         "realtime.py", ["--train-steps", str(b.realtime_steps), "--eval-steps", "5"]
     )
     doc["sb3"] = run_piece("sb3_compare.py", ["--steps", str(b.sb3_steps)])
+    envs = [str(n) for n in b.scaling_envs]
+    doc["scaling"] = run_piece(
+        "scaling.py",
+        ["--envs", *envs, "--train-steps", str(b.scaling_steps), "--eval-steps", str(b.eval_steps)],
+    )
     if b.profile:
         doc["profile"] = run_piece("profile_services.py", ["--presets", "qtable", "dqn-er"])
     if b.paper:
