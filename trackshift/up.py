@@ -13,6 +13,11 @@ id (preset, seed, schedule, steps, world, learner and evaluator settings): a dif
 refused (exit 2) naming the differences, never mixed into the same directory. ``--fresh``
 clears the directory first (a directory holding files a run does not write is never cleared).
 A realtime run cannot resume: it is refused unless ``--fresh``.
+
+With ``[experiment].sim_processes`` = P > 1 the simulator runs as P processes, ``simulator``
+(shard 0) and ``simulator-1`` .. ``simulator-{P-1}`` (``--shard k``), each with its own log. A
+run with ``train_envs`` > 1 keeps no checkpoints of its training envs: a crashed service is
+not restarted (the run fails), and a partial run directory of it is refused unless ``--fresh``.
 """
 
 from __future__ import annotations
@@ -42,8 +47,28 @@ from services.common.runtime import atomic_write_json
 from trackshift.experiment import Experiment, resolve_experiment
 
 SERVICES = ("simulator", "learner", "evaluator")
+"""The services of a one-simulator run, in start order (see :func:`service_names`)."""
 FATAL_EXITS = (2, 3)
 """Exit codes that a restart cannot mend: 2 a config error, 3 a diverged network."""
+
+
+def service_names(sim_processes: int = 1) -> tuple[str, ...]:
+    """The processes `up` starts, in order: ``simulator`` (shard 0), ``simulator-1`` ..
+    ``simulator-{P-1}``, then the learner and the evaluator."""
+    shards = tuple(f"simulator-{k}" for k in range(1, sim_processes))
+    return (SERVICES[0], *shards, *SERVICES[1:])
+
+
+def shard_of(name: str) -> int | None:
+    """The shard a simulator process name stands for (``simulator`` 0, ``simulator-k`` k);
+    None for another service."""
+    if name == "simulator":
+        return 0
+    head, _, tail = name.partition("-")
+    return int(tail) if head == "simulator" and tail.isdigit() else None
+
+
+NO_RESTART = "a run with train_envs > 1 cannot restart a service (no checkpoints)"
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -187,7 +212,7 @@ def resume_experiment(
         the stored one.
     :returns: (experiment, whether a partial run is resumed)
     :raises ConfigError: the directory holds another experiment (the differences named), a run's
-        files without a config.json, or a realtime run.
+        files without a config.json, a realtime run, or a run with several training envs.
     """
     config_path = run_dir / "config.json"
     hint = "choose another --run-dir, or pass --fresh to clear it and start over"
@@ -214,6 +239,11 @@ def resume_experiment(
         raise ConfigError(
             f"{run_dir} holds a partial realtime run, which cannot resume (the wall clock does "
             f"not checkpoint the training env); {hint}"
+        )
+    if stored.sim.train_envs > 1:
+        raise ConfigError(
+            f"{run_dir} holds a partial run: a run with train_envs > 1 cannot be resumed (no "
+            "checkpoints); rerun with --fresh"
         )
     return stored, True
 
@@ -275,29 +305,35 @@ class Service:
 
 
 def service_commands(
-    config_path: Path, run_dir: Path, extra_listen: Sequence[str]
+    config_path: Path, run_dir: Path, extra_listen: Sequence[str], sim_processes: int = 1
 ) -> tuple[dict[str, list[str]], list[str]]:
     """Each service's command line (the same ``trackshift <service>`` a user runs by hand) and
     the endpoints `up`'s own monitor session connects to.
 
     Peers on fixed loopback ports, each connecting to the ones started before it (multicast
-    scouting is off, so nobody is found by chance).
+    scouting is off, so nobody is found by chance). Simulator shards k > 0 (``simulator-k``)
+    run ``trackshift simulator --shard k``; extra ``--listen`` endpoints go to shard 0.
     """
     from protocol.session import free_tcp_endpoint
 
-    endpoints = {name: free_tcp_endpoint() for name in SERVICES}
+    names = service_names(sim_processes)
+    endpoints = {name: free_tcp_endpoint() for name in names}
     base = [sys.executable, "-m", "trackshift"]
     cmds: dict[str, list[str]] = {}
-    for i, name in enumerate(SERVICES):
-        argv = [*base, name, "--config", str(config_path), "--run-dir", str(run_dir)]
+    for i, name in enumerate(names):
+        shard = shard_of(name)
+        command = name if shard is None else "simulator"
+        argv = [*base, command, "--config", str(config_path), "--run-dir", str(run_dir)]
+        if shard:
+            argv += ["--shard", str(shard)]
         argv += ["--listen", endpoints[name]]
-        if name == "simulator":
+        if shard == 0:
             for ep in extra_listen:
                 argv += ["--listen", ep]
-        for other in SERVICES[:i]:
+        for other in names[:i]:
             argv += ["--connect", endpoints[other]]
         cmds[name] = argv
-    return cmds, [endpoints[n] for n in SERVICES]
+    return cmds, [endpoints[n] for n in names]
 
 
 @dataclass
@@ -409,8 +445,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     run_dir.mkdir(parents=True, exist_ok=True)
     config_path = run_dir / "config.json"
     atomic_write_json(config_path, exp.document)
-    cmds, monitor_eps = service_commands(config_path, run_dir, args.listen)
-    services = [Service(n, cmds[n], run_dir / "logs" / f"{n}.log") for n in SERVICES]
+    names = service_names(exp.sim.sim_processes)
+    cmds, monitor_eps = service_commands(config_path, run_dir, args.listen, exp.sim.sim_processes)
+    services = [Service(n, cmds[n], run_dir / "logs" / f"{n}.log") for n in names]
+    # Several training envs keep no checkpoints: a restarted service could not catch up.
+    restarts = args.restarts if exp.sim.train_envs == 1 else 0
     say = (lambda *_: None) if args.quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
     say(f"run {exp.run_id}: preset {exp.learner.preset}, seed {exp.sim.seed}, dir {run_dir}")
     interrupted = False
@@ -436,13 +475,13 @@ def main(argv: Sequence[str] | None = None) -> int:
                 # Like compose's restart policy "on-failure": a crash restarts the service,
                 # which resumes from its checkpoint; a config error or a diverged network
                 # (FATAL_EXITS) would only fail again, so it is not retried.
-                retry = not run_over and svc.restarts < args.restarts
+                retry = not run_over and svc.restarts < restarts
                 if code not in (None, 0, *FATAL_EXITS) and retry:
                     svc.restarts += 1
                     # Always shown, --quiet or not: a crash is news even when it is mended.
                     print(
                         f"trackshift up: the {svc.name} stopped ({_describe_exit(code)}); "
-                        f"restarting it ({svc.restarts}/{args.restarts})",
+                        f"restarting it ({svc.restarts}/{restarts})",
                         file=sys.stderr,
                         flush=True,
                     )
@@ -475,6 +514,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             monitor.close()
         for svc in reversed(services):
             svc.stop()
+    crashed = [s.name for s in services if s.name in failed and s.proc is not None
+               and s.proc.returncode not in FATAL_EXITS]  # fmt: skip
+    if crashed and restarts < args.restarts:
+        # Said once, whichever services crashed.
+        print(f"trackshift up: not restarted: {NO_RESTART}", file=sys.stderr)
     for name in failed:
         code = next(s.proc.returncode for s in services if s.name == name and s.proc)
         print(
