@@ -439,16 +439,13 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def make_node(
-    session: zenoh.Session,
-    keys: Keys,
-    settings: LearnerSettings,
-    run_dir: Path | None,
-    log: logging.Logger,
-    checkpoint_every: int = CHECKPOINT_EVERY,
+    session: zenoh.Session, keys: Keys, settings: LearnerSettings, *rest: Any
 ) -> LearnerNode:
-    """The node for the settings: one training env, or several acted in at once."""
+    """The node for the settings: one training env, or several acted in at once (``rest``:
+    run_dir, log and checkpoint period, as :class:`LearnerNode` takes them)."""
+    node_class = LearnerNode
     if settings.train_envs > 1:
         from services.learner.vector_node import VectorLearnerNode
 
-        return VectorLearnerNode(session, keys, settings, run_dir, log, checkpoint_every)
-    return LearnerNode(session, keys, settings, run_dir, log, checkpoint_every)
+        node_class = VectorLearnerNode
+    return node_class(session, keys, settings, *rest)
