@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import copy
 import math
+from collections import deque
 from collections.abc import Sequence
 from typing import Any
 
@@ -111,7 +112,11 @@ class DQNAgent:
         # the current transition lives in a one-slot store so that its target values are
         # computed once per step, not once per update
         self._current = TransitionStore(1, config.frame_stack)
-        self._pending = False  # a transition observed and not yet learned from
+        # transitions observed and not yet learned from, oldest first
+        self._pending: deque[Transition] = deque()
+        self.max_pending = 1
+        """Transitions :meth:`observe` may hold before :meth:`learn`: 1, except for a learner
+        that acts in N envs before learning from their steps (``act_first`` with N envs)."""
 
     # -- the TD loss, shared with the strategies ------------------------------------------------
     def target_q(self, batch: Batch) -> torch.Tensor:
@@ -218,22 +223,22 @@ class DQNAgent:
     def observe(
         self, action: int, reward: float, obs: Observation, terminated: bool, truncated: bool
     ) -> None:
-        """Move to the step's next state (frame stack) and hand its transition to the strategy;
-        :meth:`learn` must follow before the next observe. :meth:`act` in between acts on the new
-        state with the weights and epsilon from before the transition's updates."""
+        """Move to the step's next state (frame stack) and keep its transition for learn;
+        :meth:`learn` must follow before the next observe (before the ``max_pending``-th, which is
+        1 but for N envs). :meth:`act` in between acts on the new state with the weights and
+        epsilon from before the transition's updates."""
         if not 0 <= action < N_ACTIONS:
             raise ValueError(f"action: expected 0..{N_ACTIONS - 1}, got {action}")
-        if self._pending:
+        if len(self._pending) >= self.max_pending:
             raise RuntimeError("observe: the previous transition was not learned from")
         s = self.frames.frames.copy()
         self.frames.push(obs)
         t = Transition(s, int(action), float(reward), self.frames.frames.copy(), bool(terminated))
-        self.strategy.on_transition(t)
-        self._current.put(0, t)
-        self._pending = True
+        self._pending.append(t)
 
     def learn(self) -> dict[str, float]:
-        """The updates of the transition :meth:`observe` stored, the target copy, epsilon decay.
+        """The updates of the (oldest) transition :meth:`observe` stored, the target copy,
+        epsilon decay.
 
         :returns: {"loss": mean loss of the last update, "epsilon": after decay}.
         :raises DivergenceError: if a loss is NaN or infinite (no weights are changed by it).
@@ -241,7 +246,11 @@ class DQNAgent:
         """
         if not self._pending:
             raise RuntimeError("learn: no observed transition to learn from")
-        self._pending = False
+        # The strategy gets the transition now, not at observe: with several observed (N envs)
+        # each learn hands over its own one (NSR+ ranks it at its first update).
+        t = self._pending.popleft()
+        self.strategy.on_transition(t)
+        self._current.put(0, t)
         current = self._current.gather(_SLOT_0)
         loss_value = 0.0
         for _ in range(self.config.repeat_update):
@@ -330,7 +339,7 @@ class DQNAgent:
         # a checkpoint from before the target cache: a fresh version matches no cached entry
         self.target_version = int(state.get("target_version", self.target_version + 1))
         self._current = TransitionStore(1, self.config.frame_stack)
-        self._pending = False
+        self._pending.clear()
 
 
 _SLOT_0 = np.zeros(1, dtype=np.int64)

@@ -14,6 +14,7 @@ each); they become numpy arrays in snapshots and checkpoints.
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Sequence
 from typing import Any
 
@@ -62,7 +63,9 @@ class QTableAgent:
         self._env = 0  # the training env acted in (use_env); the others' states wait here
         self._env_states = [0]
         # (s, a, r, s', terminated) observed and not yet learned from
-        self._pending: tuple[int, int, float, int, bool] | None = None
+        self._pending: deque[tuple[int, int, float, int, bool]] = deque()
+        self.max_pending = 1
+        """Transitions :meth:`observe` may hold before :meth:`learn` (see the DQN agent's)."""
 
     @property
     def epsilon(self) -> float:
@@ -124,10 +127,10 @@ class QTableAgent:
         """Move to the next state and keep the transition for :meth:`learn`, which must follow
         before the next observe; :meth:`act` in between acts on the new state with the table and
         epsilon from before the transition's update."""
-        if self._pending is not None:
+        if len(self._pending) >= self.max_pending:
             raise RuntimeError("observe: the previous transition was not learned from")
         s2 = self.bins.encode(obs.deviation)
-        self._pending = (self.state, action, reward, s2, terminated)
+        self._pending.append((self.state, action, reward, s2, terminated))
         self.state = s2
 
     def learn(self) -> dict[str, float]:
@@ -136,11 +139,9 @@ class QTableAgent:
         :returns: {"td_error": target - Q(s, a) before the update, "epsilon": after decay}.
         :raises RuntimeError: if no transition is waiting.
         """
-        pending = self._pending
-        if pending is None:
+        if not self._pending:
             raise RuntimeError("learn: no observed transition to learn from")
-        self._pending = None
-        s, a, reward, s2, terminated = pending
+        s, a, reward, s2, terminated = self._pending.popleft()
         q = self.q
         q_sa = q[s][a]
         tq = reward if terminated else reward + self._gamma * max(q[s2])
@@ -184,7 +185,7 @@ class QTableAgent:
 
         :raises RuntimeError: between :meth:`observe` and :meth:`learn` (a half-done step).
         """
-        if self._pending is not None:
+        if self._pending:
             raise RuntimeError("state_dict: an observed transition is not learned from yet")
         return {
             "kind": self.kind,
@@ -218,4 +219,4 @@ class QTableAgent:
         self.steps = int(state["steps"])
         ls, la = (int(x) for x in state["last_update"])
         self._last = (ls, la)
-        self._pending = None
+        self._pending.clear()

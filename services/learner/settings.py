@@ -48,10 +48,4 @@ def resolve(doc: dict[str, Any]) -> LearnerSettings:
         raise ConfigError(f"{where}: {str(exc).split(': ', 1)[-1]}") from exc
     except (ValueError, TypeError, KeyError) as exc:
         raise ConfigError(f"[learner]: {exc}") from exc
-    envs = train_envs(doc)
-    if envs > 1 and config.act_first:
-        raise ConfigError(
-            "[learner].act_first: not with [experiment].train_envs > 1 (the envs' rounds "
-            "learn, then act for all at once)"
-        )
-    return LearnerSettings(str(name), config, seed, envs)
+    return LearnerSettings(str(name), config, seed, train_envs(doc))

@@ -4,9 +4,11 @@ Zenoh I/O only; the order of learning and acting is :class:`services.learner.rou
 Each round learns from every env's step frame in env order (one update per environment step),
 then chooses all envs' actions in one batched forward pass and sends them, so the simulators
 (spread over processes with ``sim_processes``) step in parallel while the round trip is paid
-once per round instead of once per step. Lockstep only; no crash recovery yet: nothing is
-checkpointed and a restarted learner starts again (``trackshift up`` refuses to resume such a
-run). Snapshots, stats and the snapshot queryable are the single-env node's.
+once per round instead of once per step. With ``act_first`` the round's actions are chosen and
+sent first and its N updates run while the simulators step (as a single env's ``act_first``;
+at an episode's or sub-task's end the round learns first). Lockstep only; no crash recovery
+yet: nothing is checkpointed and a restarted learner starts again (``trackshift up`` refuses to
+resume such a run). Snapshots, stats and the snapshot queryable are the single-env node's.
 """
 
 from __future__ import annotations
@@ -36,6 +38,9 @@ class VectorLearnerNode(LearnerNode):
         self.actions: list[int] = [0] * n
         self.returns = [0.0] * n
         self.ends_apart = 0  # rounds in which some envs ended a sub-task and others did not
+        self.unlearned = 0  # act_first: transitions observed, learned after the commands left
+        if self.act_first:
+            self.agent.max_pending = n
 
     def _frame_subscribers(self) -> list[Any]:
         subs = []
@@ -70,12 +75,19 @@ class VectorLearnerNode(LearnerNode):
                 self._learn_round(stage.frames)
             else:
                 self._act_round(stage.frames)
+                self._learn_pending()  # act first: the updates overlap the simulators' steps
         for i, _frame in self.rounds.unexpected:
             self.rejects.reject(self.keys.frame(self.env_ids[i]), "unexpected_frame")
         self.rounds.unexpected.clear()
 
     def _learn_round(self, frames: list[tuple[int, Frame]]) -> None:
-        """Learn from every env's step frame, env by env; a sub-task's end after all of them."""
+        """Learn from every env's step frame, env by env; a sub-task's end after all of them.
+
+        With ``act_first`` and no env at an episode's or sub-task's end, the transitions are only
+        observed here and learned from (in env order) once the round's commands are sent."""
+        later = self.act_first and not any(
+            f.terminated or f.truncated or f.subtask_end for _, f in frames
+        )
         for index, frame in frames:
             self.agent.use_env(index)
             action = self.actions[index]
@@ -86,7 +98,10 @@ class VectorLearnerNode(LearnerNode):
             obs = Observation(frame.image, frame.deviation)
             self.agent.observe(action, frame.reward, obs, frame.terminated, frame.truncated)
             self.mid_step = True
-            self._learn()
+            if later:
+                self.unlearned += 1
+            else:
+                self._learn()
             self.step += 1
             self.updates += 1
             self.returns[index] += frame.reward
@@ -102,6 +117,11 @@ class VectorLearnerNode(LearnerNode):
                                ended, frames[0][1].subtask)  # fmt: skip
             self.agent.on_subtask_end(frames[0][1].subtask)
             self._snapshot("subtask_end")
+
+    def _learn_pending(self) -> None:
+        while self.unlearned:
+            self.unlearned -= 1
+            self._learn()
 
     def _act_round(self, firsts: list[tuple[int, Frame]]) -> None:
         """Reset the envs that begin an episode, then act in every env at once."""

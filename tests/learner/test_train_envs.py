@@ -78,15 +78,15 @@ class FakeSims:
                 self.read[i] = len(sink.sent)
 
 
-def vector_node(preset: str, n: int, seed: int = 5) -> VectorLearnerNode:
-    settings = LearnerSettings(preset, config(preset), seed, train_envs=n)
+def vector_node(preset: str, n: int, seed: int = 5, **changes) -> VectorLearnerNode:
+    settings = LearnerSettings(preset, config(preset, **changes), seed, train_envs=n)
     node = VectorLearnerNode(None, Keys("envs"), settings, None, logging.getLogger("test.envs"))  # type: ignore[arg-type]
     node.announce_pub = Sink()
     return node
 
 
-def run_envs(preset: str, n: int, order_seed: int, resend_every: int = 0):
-    node = vector_node(preset, n)
+def run_envs(preset: str, n: int, order_seed: int, resend_every: int = 0, **changes):
+    node = vector_node(preset, n, **changes)
     sims = FakeSims(node, [env_stream(i, seed=9) for i in range(n)], order_seed)
     sims.run(resend_every)
     return node, sims
@@ -187,10 +187,14 @@ def test_each_env_keeps_its_own_state(preset):
 
 
 # -- the node --------------------------------------------------------------------------------------
-@pytest.mark.parametrize("preset", ["qtable", "dqn-er", "dqn-agem"])
-def test_what_is_learned_and_sent_does_not_depend_on_arrival_order(preset):
-    node_a, sims_a = run_envs(preset, 3, order_seed=1)
-    node_b, sims_b = run_envs(preset, 3, order_seed=2)
+@pytest.mark.parametrize(
+    ("preset", "act_first"),
+    [("qtable", False), ("dqn-er", False), ("dqn-agem", False), ("dqn-er", True),
+     ("dqn-nsr", True)],
+)  # fmt: skip
+def test_what_is_learned_and_sent_does_not_depend_on_arrival_order(preset, act_first):
+    node_a, sims_a = run_envs(preset, 3, order_seed=1, act_first=act_first)
+    node_b, sims_b = run_envs(preset, 3, order_seed=2, act_first=act_first)
     sent_a = [[(c.frame_seq, c.action) for c in cmds] for cmds in sims_a.commands]
     sent_b = [[(c.frame_seq, c.action) for c in cmds] for cmds in sims_b.commands]
     assert sent_a == sent_b
@@ -222,6 +226,32 @@ def test_a_resent_frame_gets_the_same_command_again():
     assert not node.rejects.as_dict()
 
 
+@pytest.mark.parametrize("preset", ["dqn-er", "dqn-nsr"])
+def test_act_first_acts_before_the_rounds_updates_and_still_learns_every_step(preset):
+    plain, sims_plain = run_envs(preset, 2, order_seed=6)
+    first, sims_first = run_envs(preset, 2, order_seed=6, act_first=True)
+    assert first.step == first.updates == plain.step and first.unlearned == 0
+    assert first.agent._pending == type(first.agent._pending)()  # nothing left unlearned
+    # acting on the weights from before the round's updates changes what is done
+    sent = [[c.action for c in cmds] for cmds in sims_plain.commands]
+    assert sent != [[c.action for c in cmds] for cmds in sims_first.commands]
+
+
+def test_an_agent_holds_one_observed_transition_unless_told_more():
+    agent = make_agent(config("dqn-er"), seed=1)
+    rng = np.random.default_rng(2)
+    agent.reset(random_obs(rng))
+    agent.observe(1, 0.1, random_obs(rng), False, False)
+    with pytest.raises(RuntimeError, match="not learned from"):
+        agent.observe(1, 0.1, random_obs(rng), False, False)
+    agent.max_pending = 2
+    agent.observe(2, 0.2, random_obs(rng), False, False)
+    agent.learn()
+    agent.learn()
+    with pytest.raises(RuntimeError, match="no observed transition"):
+        agent.learn()
+
+
 def test_a_frame_of_another_env_on_an_envs_key_is_rejected():
     node = vector_node("qtable", 2)
     node.cmd_pubs = [Sink(), Sink()]
@@ -234,9 +264,9 @@ def test_train_envs_in_the_learner_settings():
     doc = {"experiment": {"preset": "dqn-er", "train_envs": 4}}
     assert resolve(doc).train_envs == 4
     assert resolve({"experiment": {"preset": "dqn-er"}}).train_envs == 1
-    with pytest.raises(ConfigError, match="act_first"):
-        resolve({"experiment": {"preset": "dqn-er", "train_envs": 2},
-                 "learner": {"act_first": True}})  # fmt: skip
+    both = resolve({"experiment": {"preset": "dqn-er", "train_envs": 2},
+                    "learner": {"act_first": True}})  # fmt: skip
+    assert both.train_envs == 2 and both.config.act_first
     for bad in (0, "4", 2.0, True, 65):
         with pytest.raises(ConfigError, match=r"\[experiment\]\.train_envs"):
             resolve({"experiment": {"preset": "dqn-er", "train_envs": bad}})
