@@ -8,6 +8,7 @@ against N = 1 in the same bench run.
 
     .venv/bin/python bench/scaling.py --envs 1 2 4 8 --train-steps 4000
     .venv/bin/python bench/scaling.py --envs 1 4 --sim-processes 1   # every env in one process
+    .venv/bin/python bench/scaling.py --envs 1 4 --act-first   # updates overlap the steps
 """
 
 from __future__ import annotations
@@ -24,11 +25,21 @@ from bench.machine import load
 from bench.up_run import UpSpec, run_up
 
 
-def one(preset: str, n: int, processes: int, train_steps: int, eval_steps: int, seed: int):
+def one(
+    preset: str,
+    n: int,
+    processes: int,
+    train_steps: int,
+    eval_steps: int,
+    seed: int,
+    learner: dict[str, Any] | None = None,
+) -> dict[str, Any]:
     """One run with ``n`` envs over ``processes`` simulator processes."""
     experiment = {"train_envs": n, "sim_processes": processes}
     out: dict[str, Any] = {"train_envs": n, "sim_processes": processes, "load_before": load()}
-    res = run_up(UpSpec(preset, train_steps, eval_steps, seed, experiment=experiment))
+    spec = UpSpec(preset, train_steps, eval_steps, seed, learner=learner or {},
+                  experiment=experiment)  # fmt: skip
+    res = run_up(spec)
     timing = res.get("timing", {})
     out["steps_per_s"] = timing.get("env_steps_per_s", timing.get("train_steps_per_s"))
     out["end_to_end"] = res
@@ -43,14 +54,17 @@ def run(
     eval_steps: int,
     seed: int = 1,
     sim_processes: int | None = None,
+    learner: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """:func:`one` for each N; ``ratio`` = steps/s against the first N's (normally N = 1).
 
     :param sim_processes: simulator processes of every run (None: one per env, at most N).
+    :param learner: ``[learner]`` overrides of every run (e.g. ``{"act_first": True}``).
     """
     rows = []
     for n in envs:
-        rows.append(one(preset, n, min(n, sim_processes or n), train_steps, eval_steps, seed))
+        processes = min(n, sim_processes or n)
+        rows.append(one(preset, n, processes, train_steps, eval_steps, seed, learner))
     base = rows[0].get("steps_per_s")
     for row in rows:
         rate = row.get("steps_per_s")
@@ -61,6 +75,7 @@ def run(
         "train_steps_per_subtask": train_steps,
         "eval_steps_per_policy": eval_steps,
         "seed": seed,
+        "learner": dict(learner or {}),
         "runs": rows,
         "errors": [r["train_envs"] for r in rows if "error" in r["end_to_end"]],
     }
@@ -76,9 +91,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument(
         "--sim-processes", type=int, default=None, help="simulator processes (default: one per env)"
     )
+    p.add_argument(
+        "--act-first", action="store_true", help="[learner] act_first = true in every run"
+    )
     args = p.parse_args(argv)
+    learner = {"act_first": True} if args.act_first else {}
     doc = run(args.preset, args.envs, args.train_steps, args.eval_steps, args.seed,
-              args.sim_processes)  # fmt: skip
+              args.sim_processes, learner)  # fmt: skip
     print(json.dumps(doc, indent=1))
     return 0
 
