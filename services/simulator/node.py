@@ -85,12 +85,6 @@ class SimulatorNode:
         self.run_dir = run_dir
         self.log = log
         self.wait_for = set(wait_for)
-        if settings.sim_processes > 1:
-            # Every shard starts its envs once all shards are up (each declares its token after
-            # rendering its floors): the learner's first round needs every env's first frame, so
-            # a shard starting early would only make the others' floor renders part of the run.
-            shards = {"simulator"} | {f"simulator-{k}" for k in range(1, settings.sim_processes)}
-            self.wait_for |= shards - {self.service_name}
         self.rejects = RejectCounter()
         self.inbox: queue.Queue[tuple[str, Any, Any]] = queue.Queue()
         self.envs: dict[str, EnvRunner] = {}
@@ -116,6 +110,13 @@ class SimulatorNode:
     def run(self, stop: Any) -> int:
         self._render_floors()
         k = self.keys
+        if self.settings.sim_processes > 1:
+            # Every shard starts its envs once all shards are up (each declares its token after
+            # rendering its floors): the learner's first round needs every env's first frame, so
+            # a shard starting early would only make the others' floor renders part of the run.
+            n = self.settings.sim_processes
+            shards = {"simulator"} | {f"simulator-{i}" for i in range(1, n)}
+            self.wait_for |= shards - {self.service_name}
         shard = self.settings.shard
         # Shard 0 takes every env's commands (the evaluator's envs are opened at run time);
         # another shard only those of its own training envs.
