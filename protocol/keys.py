@@ -66,6 +66,16 @@ def train_env_id(index: int) -> str:
     return TRAIN_ENV if index == 0 else f"{TRAIN_ENV}-{index}"
 
 
+def simulator_service(shard: int) -> str:
+    """Service name (liveliness token, log and stats file) of simulator process ``shard``:
+    ``simulator`` for 0 (a one-process run's), then ``simulator-1``, ``simulator-2``, ...
+
+    :param shard: the process's shard, an int >= 0.
+    """
+    _check_number(shard, "simulator shard")
+    return "simulator" if shard == 0 else f"simulator-{shard}"
+
+
 def _check_number(value: object, what: str) -> int:
     if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= _INT64_MAX:
         raise ValueError(f"invalid {what} {value!r}: must be an int in [0, 2**63 - 1]")

@@ -36,6 +36,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
+from protocol.keys import TRAIN_ENV, Keys, simulator_service
 from services.common.config_file import (
     ConfigError,
     check_document,
@@ -55,7 +56,7 @@ FATAL_EXITS = (2, 3)
 def service_names(sim_processes: int = 1) -> tuple[str, ...]:
     """The processes `up` starts, in order: ``simulator`` (shard 0), ``simulator-1`` ..
     ``simulator-{P-1}``, then the learner and the evaluator."""
-    shards = tuple(f"simulator-{k}" for k in range(1, sim_processes))
+    shards = tuple(simulator_service(k) for k in range(1, sim_processes))
     return (SERVICES[0], *shards, *SERVICES[1:])
 
 
@@ -363,7 +364,6 @@ class Monitor:
     """A Zenoh session of `up`'s own, listening to stats, events and results."""
 
     def __init__(self, run_id: str, connect: list[str]) -> None:
-        from protocol.keys import Keys
         from protocol.session import open_session, zenoh_config
 
         self.keys = Keys(run_id)
@@ -376,7 +376,7 @@ class Monitor:
 
         self.subs = [
             self.session.declare_subscriber(k.stats(), push("stats")),
-            self.session.declare_subscriber(k.subtask("train"), push("subtask")),
+            self.session.declare_subscriber(k.subtask(TRAIN_ENV), push("subtask")),
             self.session.declare_subscriber(k.any_eval_result(), push("result")),
             self.session.declare_subscriber(k.eval_done(), push("done")),
         ]

@@ -19,7 +19,7 @@ import zenoh
 from protocol.actions import ACTIONS
 from protocol.codec import RejectCounter, decode, encode, try_decode
 from protocol.errors import ProtocolError
-from protocol.keys import Keys
+from protocol.keys import TRAIN_ENV, Keys
 from protocol.messages import (
     Command,
     EnvControl,
@@ -49,7 +49,7 @@ from services.evaluator.results import SubtaskResult, build_results, matrix_fiel
 from services.evaluator.settings import EvaluatorSettings, resolve
 from services.learner.policy import GreedyPolicy, Observation
 
-TRAIN = "train"
+TRAIN = TRAIN_ENV
 
 
 class EvaluatorNode:

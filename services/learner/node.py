@@ -23,7 +23,7 @@ import zenoh
 
 from protocol.actions import ACTIONS
 from protocol.codec import RejectCounter, encode, try_decode
-from protocol.keys import Keys
+from protocol.keys import TRAIN_ENV, Keys
 from protocol.messages import (
     Command,
     EnvControl,
@@ -47,7 +47,7 @@ from services.learner.dqn import DivergenceError
 from services.learner.policy import Observation
 from services.learner.settings import LearnerSettings, resolve
 
-ENV = "train"
+ENV = TRAIN_ENV
 STATS_PERIOD_S = 0.5
 
 
@@ -86,6 +86,7 @@ class LearnerNode:
         self.last_seq = -1
         self.last_command: bytes | None = None
         self.cmd_pub: Any = None  # the training env's command publisher (_frame_subscribers)
+        self.frame_key = keys.frame(ENV)
         self.prev_action: int | None = None
         self.held_actions = 0  # steps whose applied action was not the one we commanded
         self.step = 0
@@ -169,13 +170,13 @@ class LearnerNode:
         self.cmd_pub = publisher(self.session, self.keys.cmd(ENV))
         return [
             self.session.declare_subscriber(
-                self.keys.frame(ENV), lambda s: self.inbox.put(("frame", s.payload.to_bytes()))
+                self.frame_key, lambda s: self.inbox.put(("frame", s.payload.to_bytes()))
             )
         ]
 
     def _on_frame_message(self, payload: Any) -> None:
         """A frame's bytes from the inbox: decoded, put in seq order and acted on."""
-        frame = try_decode(payload, Frame, self.keys.frame(ENV), self.rejects)
+        frame = try_decode(payload, Frame, self.frame_key, self.rejects)
         if frame is None:
             return
         if frame.seq == self.last_seq and self.last_command is not None:

@@ -32,6 +32,7 @@ class VectorLearnerNode(LearnerNode):
         super().__init__(*args, **kwargs)
         n = self.settings.train_envs
         self.env_ids = [train_env_id(i) for i in range(n)]
+        self.frame_keys = [self.keys.frame(env) for env in self.env_ids]
         self.rounds = Rounds(n)
         self.cmd_pubs: list[Any] = []
         self.commands: list[bytes | None] = [None] * n
@@ -48,7 +49,7 @@ class VectorLearnerNode(LearnerNode):
             self.cmd_pubs.append(publisher(self.session, self.keys.cmd(env)))
             subs.append(
                 self.session.declare_subscriber(
-                    self.keys.frame(env),
+                    self.frame_keys[index],
                     # i=index: each callback keeps its own env
                     lambda s, i=index: self.inbox.put(("frame", (i, s.payload.to_bytes()))),
                 )
@@ -57,8 +58,7 @@ class VectorLearnerNode(LearnerNode):
 
     def _on_frame_message(self, payload: Any) -> None:
         index, raw = payload
-        env = self.env_ids[index]
-        key = self.keys.frame(env)
+        env, key = self.env_ids[index], self.frame_keys[index]
         frame = try_decode(raw, Frame, key, self.rejects)
         if frame is None:
             return
@@ -77,7 +77,7 @@ class VectorLearnerNode(LearnerNode):
                 self._act_round(stage.frames)
                 self._learn_pending()  # act first: the updates overlap the simulators' steps
         for i, _frame in self.rounds.unexpected:
-            self.rejects.reject(self.keys.frame(self.env_ids[i]), "unexpected_frame")
+            self.rejects.reject(self.frame_keys[i], "unexpected_frame")
         self.rounds.unexpected.clear()
 
     def _learn_round(self, frames: list[tuple[int, Frame]]) -> None:

@@ -35,7 +35,7 @@ import zenoh
 
 from protocol.codec import RejectCounter, encode, try_decode
 from protocol.errors import ProtocolError
-from protocol.keys import Keys, train_env_id
+from protocol.keys import TRAIN_ENV, Keys, simulator_service, train_env_id
 from protocol.messages import Command, EnvControl, EnvControlReply, Frame, RunDone, SubtaskEvent
 from protocol.session import publisher
 from services.common.runtime import (
@@ -57,7 +57,7 @@ from services.simulator.schedule import SubTask
 from services.simulator.settings import SimSettings, resolve, with_shard, world_for
 from services.simulator.tracks import load_track
 
-TRAIN = "train"
+TRAIN = TRAIN_ENV
 WAIT_FOR = ("learner", "evaluator")
 
 
@@ -114,8 +114,7 @@ class SimulatorNode:
             # Every shard starts its envs once all shards are up (each declares its token after
             # rendering its floors): the learner's first round needs every env's first frame, so
             # a shard starting early would only make the others' floor renders part of the run.
-            n = self.settings.sim_processes
-            shards = {"simulator"} | {f"simulator-{i}" for i in range(1, n)}
+            shards = {simulator_service(i) for i in range(self.settings.sim_processes)}
             self.wait_for |= shards - {self.service_name}
         shard = self.settings.shard
         # Shard 0 takes every env's commands (the evaluator's envs are opened at run time);
@@ -190,8 +189,7 @@ class SimulatorNode:
     def service_name(self) -> str:
         """The liveliness token's and the stats file's name: ``simulator`` for shard 0, else
         ``simulator-<shard>``."""
-        shard = self.settings.shard
-        return "simulator" if shard == 0 else f"simulator-{shard}"
+        return simulator_service(self.settings.shard)
 
     def _train_ids(self) -> set[str]:
         """Every training env id of the run, whichever shard serves it."""
