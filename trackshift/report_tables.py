@@ -133,22 +133,29 @@ class Group:
             out.append(transfer_metrics(grid))
         return out
 
-    def mean_matrix(self) -> tuple[np.ndarray, np.ndarray] | None:
-        """Cell-wise mean of the runs' reward-per-step matrices, and how many runs each holds."""
+    def matrix_cells(self) -> list[list[Stat]] | None:
+        """Each cell of the task x policy matrix (reward per step) over the runs that hold it:
+        row 0 the untrained policy, row i the policy frozen after sub-task i; None when no run
+        holds a matrix. A cell a run did not evaluate is left out of that cell's statistics."""
         grids = [r.matrix["reward_per_step"] for r in self.runs if r.matrix is not None]
         if not grids:
             return None
         n = len(self.signature)
-        total = np.zeros((n + 1, n))
-        count = np.zeros((n + 1, n), dtype=np.int64)
-        for g in grids:
-            for i, row in enumerate(g):
-                for j, v in enumerate(row):
-                    if v is not None:
-                        total[i, j] += float(v)
-                        count[i, j] += 1
-        with np.errstate(invalid="ignore", divide="ignore"):
-            mean = np.where(count > 0, total / np.maximum(count, 1), np.nan)
+        return [
+            [
+                summarize([None if g[i][j] is None else float(g[i][j]) for g in grids])
+                for j in range(n)
+            ]
+            for i in range(n + 1)
+        ]
+
+    def mean_matrix(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """Cell-wise mean of the runs' reward-per-step matrices, and how many runs each holds."""
+        cells = self.matrix_cells()
+        if cells is None:
+            return None
+        mean = np.array([[np.nan if c.mean is None else c.mean for c in row] for row in cells])
+        count = np.array([[c.n for c in row] for row in cells], dtype=np.int64)
         return mean, count
 
 
@@ -209,6 +216,10 @@ def csv_rows(groups: Sequence[Group]) -> list[dict[str, Any]]:
                 for i, col in enumerate(cols):
                     add(g, "phases", part, col, metric, g.phase(part, i, metric))
                 add(g, "phases", part, "overall", metric, g.phase(part, None, metric))
+        cells = g.matrix_cells()
+        for i, row_stats in enumerate(cells or []):
+            for j, col in enumerate(cols):
+                add(g, "matrix", matrix_row_label(i), col, "reward_per_step", row_stats[j])
         tr = g.transfer_runs()
         if tr:
             for key, _ in TRANSFER_SCALARS:
@@ -292,6 +303,26 @@ def markdown(
     return "\n".join(out) + "\n"
 
 
+def matrix_row_label(row: int) -> str:
+    """Row 0 of the task x policy matrix is the untrained policy, row i the one frozen after S_i."""
+    return "untrained" if row == 0 else f"after S{row}"
+
+
+def _matrix_tables(members: Sequence[Group], cols: list[str]) -> list[str]:
+    out: list[str] = []
+    f3 = _fmt(3)
+    for g in members:
+        cells = g.matrix_cells()
+        if cells is None:
+            continue
+        runs = max(c.n for row in cells for c in row)
+        out += ["", f"{g.label}, task x policy matrix (reward per step; runs: {runs}):", ""]
+        head = ["policy", *cols]
+        rows = [[matrix_row_label(i), *(c.text(f3) for c in row)] for i, row in enumerate(cells)]
+        out += _md_table(head, rows)
+    return out
+
+
 def _transfer_section(members: Sequence[Group], cols: list[str]) -> list[str]:
     out = ["", "### Forgetting and transfer (task x policy matrix, reward per step)", ""]
     with_data = [(g, g.transfer_runs()) for g in members]
@@ -300,7 +331,7 @@ def _transfer_section(members: Sequence[Group], cols: list[str]) -> list[str]:
             "No run of this schedule has a complete task x policy matrix (schema /2 with "
             "every cell evaluated): no forgetting or transfer to report."
         )
-        return out
+        return out + _matrix_tables(members, cols)
     f4 = _fmt(4)
     head = ["preset", "runs", *(title for _, title in TRANSFER_SCALARS)]
     head += [f"forgetting {c.split(' ')[0]}" for c in cols[:-1]]
@@ -317,4 +348,4 @@ def _transfer_section(members: Sequence[Group], cols: list[str]) -> list[str]:
             summarize([t["forward_transfer"][j] for t in tr]).text(f4) for j in range(1, len(cols))
         ]
         rows.append(row)
-    return out + _md_table(head, rows)
+    return out + _md_table(head, rows) + _matrix_tables(members, cols)

@@ -182,6 +182,32 @@ def test_incomplete_matrix_draws_heat_map_but_no_transfer(tmp_path: Path) -> Non
     assert "no forgetting or transfer to report" in md
 
 
+def test_matrix_table_is_the_cell_wise_mean_and_spread_over_runs(tmp_path: Path) -> None:
+    other = [[v + 0.2 for v in row] for row in MATRIX]
+    write_run(tmp_path / "s1", results_doc("dqn-er", 1, [1, 2, 3], [1, 2, 3], 2, matrix=MATRIX))
+    write_run(tmp_path / "s2", results_doc("dqn-er", 2, [1, 2, 3], [1, 2, 3], 2, matrix=other))
+    out = tmp_path / "out"
+    make_report([tmp_path], out, figures=False)
+    rows = _csv(out / "tables.csv")
+    cell = _cell(rows, group="dqn-er", table="matrix", part="after S2", column="S3 slalom")
+    assert cell["n"] == "2"
+    assert float(cell["mean"]) == pytest.approx(0.2)  # (0.1 + 0.3) / 2
+    assert float(cell["std"]) == pytest.approx(math.sqrt(0.02))
+    md = (out / "tables.md").read_text()
+    assert "dqn-er, task x policy matrix (reward per step; runs: 2):" in md
+    assert "| after S2 | 0.600 ± 0.141 | 0.550 ± 0.141 | 0.200 ± 0.141 |" in md
+    assert "| untrained | 0.100 ± 0.141 |" in md
+
+
+def test_matrix_table_leaves_unevaluated_cells_out(tmp_path: Path) -> None:
+    grid: list[list[float | None]] = [row[:] for row in MATRIX]
+    grid[0][2] = None
+    write_run(tmp_path / "run", results_doc("gem", 1, [1, 2, 3], [1, 2, 3], 2, matrix=grid))
+    make_report([tmp_path / "run"], tmp_path / "out", figures=False)
+    md = (tmp_path / "out" / "tables.md").read_text()
+    assert "| untrained | 0.000 | 0.100 | – |" in md
+
+
 def test_same_preset_on_two_schedules_is_not_averaged(tmp_path: Path) -> None:
     write_run(tmp_path / "a", results_doc("qtable", 1, [1, 2, 3], [1, 2, 3]))
     doc = results_doc("qtable", 2, [5, 5], [5, 5], tracks=("straight", "straight"))
