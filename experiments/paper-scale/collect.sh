@@ -1,10 +1,11 @@
 #!/bin/bash
 # Copy each finished run's results.json and config.json from OUT (default runs/paper-scale) into
-# results/paper-scale/<preset>/seed<k>/ (small files only: no recordings, checkpoints, traces),
-# then regenerate results/paper-scale/report/ from everything there. Run from the repository root.
+# DEST/<preset>/seed<k>/ (DEST default results/paper-scale; small files only: no recordings,
+# checkpoints, traces), then regenerate DEST/report/ from everything there. Run from the
+# repository root.
 set -euo pipefail
 OUT=${OUT:-runs/paper-scale}
-DEST=results/paper-scale
+DEST=${DEST:-results/paper-scale}
 for r in "$OUT"/*/seed*/results.json; do
   [ -f "$r" ] || continue
   run=$(dirname "$r")

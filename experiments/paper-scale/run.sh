@@ -5,7 +5,8 @@
 # <preset>.toml for it. Run from the repository root:
 #     experiments/paper-scale/run.sh [preset ...]
 # OUT (default runs/paper-scale), CODE (default .), JOBS (runs at once per preset, default 1) and
-# PYTHON as in experiments/search/run_er.sh. Resumable: finished runs are skipped. Then copy each
+# PYTHON as in experiments/search/run_er.sh; SCHEDULE (default: the config's, i.e. paper) names
+# another schedule, as experiments/appearance/run.sh does. Resumable: finished runs are skipped. Then copy each
 # run's results.json and config.json into results/paper-scale/<preset>/seed<k>/ and run
 #     trackshift report results/paper-scale --out results/paper-scale/report --no-figures
 set -euo pipefail
@@ -15,10 +16,12 @@ OUT=$(realpath -m "${OUT:-runs/paper-scale}")
 PY="${PYTHON:-$ROOT/.venv/bin/python}"
 presets=("$@")
 [ ${#presets[@]} -gt 0 ] || presets=(qtable qtable-speedy dqn-er ddqn-er dqn-gem dqn-agem dqn-nsr)
+schedule=()
+[ -n "${SCHEDULE:-}" ] && schedule=(--schedule "$SCHEDULE")
 cd "${CODE:-.}"
 for p in "${presets[@]}"; do
   config=()
   [ -f "$HERE/$p.toml" ] && config=(--config "$HERE/$p.toml")
   "$PY" -m trackshift sweep --presets "$p" --seeds 3 --jobs "${JOBS:-1}" --out "$OUT" \
-    "${config[@]}" --no-report --quiet
+    "${config[@]}" "${schedule[@]}" --no-report --quiet
 done

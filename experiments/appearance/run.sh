@@ -1,0 +1,12 @@
+#!/bin/bash
+# The comparison on the `appearance` schedule (issue 9, docs/RESULTS.md "Scene shifts"): the deep
+# presets named (default: all five) on the straight in three scenes (default, blue_grey,
+# inverted), 50,000 training steps a phase and 5,000 evaluation steps per frozen policy, seeds
+# 1-3, each with the setting the paper-scale search chose (experiments/paper-scale/<preset>.toml).
+# Run from the repository root:
+#     experiments/appearance/run.sh [preset ...]
+# Same machinery and variables as experiments/paper-scale/run.sh (CODE, JOBS, PYTHON; OUT default
+# runs/appearance); resumable. Then experiments/appearance/collect.sh.
+set -euo pipefail
+[ $# -gt 0 ] || set -- dqn-er ddqn-er dqn-gem dqn-agem dqn-nsr
+OUT=${OUT:-runs/appearance} SCHEDULE=appearance exec "$(dirname "$0")/../paper-scale/run.sh" "$@"
