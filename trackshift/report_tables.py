@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from services.evaluator.transfer import transfer_metrics
+from trackshift.report_convergence import HOLD_STEPS, PhaseHold, run_holds
 from trackshift.report_runs import Run, Skipped
 
 PARTS = (("history", "history"), ("last_policy", "last policy"))
@@ -133,6 +134,10 @@ class Group:
             out.append(transfer_metrics(grid))
         return out
 
+    def holds(self) -> list[list[PhaseHold]]:
+        """Each run's hold step per phase (runs without ``episodes.csv`` left out)."""
+        return [h for h in (run_holds(r) for r in self.runs) if h is not None]
+
     def matrix_cells(self) -> list[list[Stat]] | None:
         """Each cell of the task x policy matrix (reward per step) over the runs that hold it:
         row 0 the untrained policy, row i the policy frozen after sub-task i; None when no run
@@ -220,6 +225,20 @@ def csv_rows(groups: Sequence[Group]) -> list[dict[str, Any]]:
         for i, row_stats in enumerate(cells or []):
             for j, col in enumerate(cols):
                 add(g, "matrix", matrix_row_label(i), col, "reward_per_step", row_stats[j])
+        holds = g.holds()
+        for j, col in enumerate(cols if holds else []):
+            held = [h[j].hold_step for h in holds]
+            add(g, "convergence", "history", col, "hold_step", summarize(held))
+            add(
+                g,
+                "convergence",
+                "history",
+                col,
+                "runs_held",
+                summarize([len(holds) - held.count(None)]),
+            )
+            before = [float(h[j].losses_before) for h in holds]
+            add(g, "convergence", "history", col, "line_losses_before_hold", summarize(before))
         tr = g.transfer_runs()
         if tr:
             for key, _ in TRANSFER_SCALARS:
@@ -283,6 +302,7 @@ def markdown(
                 rows.append(row)
             out += _md_table(head, rows)
         out += _transfer_section(members, cols)
+        out += _convergence_section(members, cols)
     out += ["", "## Runs", ""]
     rows = []
     for g in groups:
@@ -320,6 +340,40 @@ def _matrix_tables(members: Sequence[Group], cols: list[str]) -> list[str]:
         head = ["policy", *cols]
         rows = [[matrix_row_label(i), *(c.text(f3) for c in row)] for i, row in enumerate(cells)]
         out += _md_table(head, rows)
+    return out
+
+
+def _convergence_section(members: Sequence[Group], cols: list[str]) -> list[str]:
+    out = [
+        "",
+        f"### Steps to keep the line for {HOLD_STEPS:,} steps, from each phase's onset "
+        "(training episodes; phase 1: convergence, later phases: adaptation)",
+        "",
+    ]
+    rows = []
+    for g in members:
+        holds = g.holds()
+        if not holds:
+            rows.append([g.label, "0", *["–"] * (2 * len(cols))])
+            continue
+        row = [g.label, str(len(holds))]
+        for j in range(len(cols)):
+            held = [h[j].hold_step for h in holds]
+            text = summarize(held).text(_fmt(0))
+            n_held = len(held) - held.count(None)
+            if n_held < len(held):
+                text = f"{text} (held in {n_held} of {len(held)})"
+            row.append(text)
+        row += [
+            summarize([float(h[j].losses_before) for h in holds]).text(_fmt(1))
+            for j in range(len(cols))
+        ]
+        rows.append(row)
+    head = ["preset", "runs"]
+    head += [f"hold step {c.split(' ')[0]}" for c in cols]
+    head += [f"line losses before {c.split(' ')[0]}" for c in cols]
+    out += _md_table(head, rows)
+    out += ["", "Runs without episodes.csv are left out (`runs` counts those that have it)."]
     return out
 
 
