@@ -9,4 +9,5 @@
 # runs/appearance); resumable. Then experiments/appearance/collect.sh.
 set -euo pipefail
 [ $# -gt 0 ] || set -- dqn-er ddqn-er dqn-gem dqn-agem dqn-nsr
-OUT=${OUT:-runs/appearance} SCHEDULE=appearance exec "$(dirname "$0")/../paper-scale/run.sh" "$@"
+# The schedule's own default is 30,000 steps a phase (docs/WORLD.md); issue 9 asks for 50,000.
+OUT=${OUT:-runs/appearance} SCHEDULE=appearance TRAIN_STEPS=50000 exec "$(dirname "$0")/../paper-scale/run.sh" "$@"

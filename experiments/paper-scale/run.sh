@@ -5,8 +5,9 @@
 # <preset>.toml for it. Run from the repository root:
 #     experiments/paper-scale/run.sh [preset ...]
 # OUT (default runs/paper-scale), CODE (default .), JOBS (runs at once per preset, default 1) and
-# PYTHON as in experiments/search/run_er.sh; SCHEDULE (default: the config's, i.e. paper) names
-# another schedule, as experiments/appearance/run.sh does. Resumable: finished runs are skipped. Then copy each
+# PYTHON as in experiments/search/run_er.sh; SCHEDULE (default: the config's, i.e. paper) and
+# TRAIN_STEPS (default: the schedule's) name another schedule and its steps per sub-task, as
+# experiments/appearance/run.sh does. Resumable: finished runs are skipped. Then copy each
 # run's results.json and config.json into results/paper-scale/<preset>/seed<k>/ and run
 #     trackshift report results/paper-scale --out results/paper-scale/report --no-figures
 set -euo pipefail
@@ -18,6 +19,7 @@ presets=("$@")
 [ ${#presets[@]} -gt 0 ] || presets=(qtable qtable-speedy dqn-er ddqn-er dqn-gem dqn-agem dqn-nsr)
 schedule=()
 [ -n "${SCHEDULE:-}" ] && schedule=(--schedule "$SCHEDULE")
+[ -n "${TRAIN_STEPS:-}" ] && schedule+=(--train-steps "$TRAIN_STEPS")
 cd "${CODE:-.}"
 for p in "${presets[@]}"; do
   config=()
