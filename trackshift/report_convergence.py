@@ -3,9 +3,9 @@
 The paper claims that the CL methods "converge faster" and "adapt faster after a shift". Its
 figures show this as the running score; here it is one number per phase that the committed
 ``episodes.csv`` gives exactly: the **hold step**, the training steps from the phase's onset until
-the robot has first kept the line for ``HOLD_STEPS`` consecutive steps (an episode that reached
-that length: on the straight an episode is cut at the track's end, 3,100-3,900 steps, so the
-length must stay below that), and the **line losses before** it. Phase 1 measures convergence;
+the robot has first kept the line for ``HOLD_STEPS`` consecutive steps (the phase's first episode
+that reached that length; it must stay below one pass along the straight, 3,100-3,900 steps,
+after which the open track ends the episode), and the **line losses before** it. Phase 1 measures convergence;
 phases 2..n measure adaptation to the new sub-task. A phase that never held has no hold step (the
 tables count the runs that held) and all its line losses count as "before".
 """
