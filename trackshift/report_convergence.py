@@ -5,9 +5,10 @@ figures show this as the running score; here it is one number per phase that the
 ``episodes.csv`` gives exactly: the **hold step**, the training steps from the phase's onset until
 the robot has first kept the line for ``HOLD_STEPS`` consecutive steps (the phase's first episode
 that reached that length; it must stay below one pass along the straight, 3,100-3,900 steps,
-after which the open track ends the episode), and the **line losses before** it. Phase 1 measures convergence;
-phases 2..n measure adaptation to the new sub-task. A phase that never held has no hold step (the
-tables count the runs that held) and all its line losses count as "before".
+after which the open track ends the episode), and the **line losses before** it. Phase 1
+measures convergence; phases 2..n measure adaptation to the new sub-task. A phase that never
+held has no hold step (the tables count the runs that held) and all its line losses count as
+"before".
 """
 
 from __future__ import annotations
