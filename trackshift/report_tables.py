@@ -227,18 +227,10 @@ def csv_rows(groups: Sequence[Group]) -> list[dict[str, Any]]:
                 add(g, "matrix", matrix_row_label(i), col, "reward_per_step", row_stats[j])
         holds = g.holds()
         for j, col in enumerate(cols if holds else []):
-            held = [h[j].hold_step for h in holds]
-            add(g, "convergence", "history", col, "hold_step", summarize(held))
-            add(
-                g,
-                "convergence",
-                "history",
-                col,
-                "runs_held",
-                summarize([len(holds) - held.count(None)]),
-            )
-            before = [float(h[j].losses_before) for h in holds]
-            add(g, "convergence", "history", col, "line_losses_before_hold", summarize(before))
+            step, n_held, before = hold_stats(holds, j)
+            add(g, "convergence", "history", col, "hold_step", step)
+            add(g, "convergence", "history", col, "runs_held", summarize([n_held]))
+            add(g, "convergence", "history", col, "line_losses_before_hold", before)
         tr = g.transfer_runs()
         if tr:
             for key, _ in TRANSFER_SCALARS:
@@ -323,6 +315,17 @@ def markdown(
     return "\n".join(out) + "\n"
 
 
+def hold_stats(holds: Sequence[Sequence[PhaseHold]], phase: int) -> tuple[Stat, int, Stat]:
+    """Of one phase over runs: the hold step (runs that held), how many held, line losses before.
+
+    :param holds: each run's :class:`PhaseHold` per phase.
+    :param phase: the phase, 0-based.
+    """
+    steps = [h[phase].hold_step for h in holds]
+    before = summarize([float(h[phase].losses_before) for h in holds])
+    return summarize(steps), len(steps) - steps.count(None), before
+
+
 def matrix_row_label(row: int) -> str:
     """Row 0 of the task x policy matrix is the untrained policy, row i the one frozen after S_i."""
     return "untrained" if row == 0 else f"after S{row}"
@@ -356,19 +359,15 @@ def _convergence_section(members: Sequence[Group], cols: list[str]) -> list[str]
         if not holds:
             rows.append([g.label, "0", *["–"] * (2 * len(cols))])
             continue
-        row = [g.label, str(len(holds))]
+        steps, befores = [], []
         for j in range(len(cols)):
-            held = [h[j].hold_step for h in holds]
-            text = summarize(held).text(_fmt(0))
-            n_held = len(held) - held.count(None)
-            if n_held < len(held):
-                text = f"{text} (held in {n_held} of {len(held)})"
-            row.append(text)
-        row += [
-            summarize([float(h[j].losses_before) for h in holds]).text(_fmt(1))
-            for j in range(len(cols))
-        ]
-        rows.append(row)
+            step, n_held, before = hold_stats(holds, j)
+            text = step.text(_fmt(0))
+            if n_held < len(holds):
+                text = f"{text} (held in {n_held} of {len(holds)})"
+            steps.append(text)
+            befores.append(before.text(_fmt(1)))
+        rows.append([g.label, str(len(holds)), *steps, *befores])
     head = ["preset", "runs"]
     head += [f"hold step {c.split(' ')[0]}" for c in cols]
     head += [f"line losses before {c.split(' ')[0]}" for c in cols]

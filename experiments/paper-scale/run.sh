@@ -7,9 +7,9 @@
 # OUT (default runs/paper-scale), CODE (default .), JOBS (runs at once per preset, default 1) and
 # PYTHON as in experiments/search/run_er.sh; SCHEDULE (default: the config's, i.e. paper) and
 # TRAIN_STEPS (default: the schedule's) name another schedule and its steps per sub-task, as
-# experiments/appearance/run.sh does. Resumable: finished runs are skipped. Then copy each
-# run's results.json and config.json into results/paper-scale/<preset>/seed<k>/ and run
-#     trackshift report results/paper-scale --out results/paper-scale/report --no-figures
+# experiments/appearance/run.sh does. Resumable: finished runs are skipped. Then
+# experiments/paper-scale/collect.sh copies the small result files into results/paper-scale/ and
+# rebuilds its report.
 set -euo pipefail
 ROOT=$(pwd)
 HERE=$ROOT/experiments/paper-scale
@@ -17,13 +17,13 @@ OUT=$(realpath -m "${OUT:-runs/paper-scale}")
 PY="${PYTHON:-$ROOT/.venv/bin/python}"
 presets=("$@")
 [ ${#presets[@]} -gt 0 ] || presets=(qtable qtable-speedy dqn-er ddqn-er dqn-gem dqn-agem dqn-nsr)
-schedule=()
-[ -n "${SCHEDULE:-}" ] && schedule=(--schedule "$SCHEDULE")
-[ -n "${TRAIN_STEPS:-}" ] && schedule+=(--train-steps "$TRAIN_STEPS")
+schedule_args=()
+[ -n "${SCHEDULE:-}" ] && schedule_args=(--schedule "$SCHEDULE")
+[ -n "${TRAIN_STEPS:-}" ] && schedule_args+=(--train-steps "$TRAIN_STEPS")
 cd "${CODE:-.}"
 for p in "${presets[@]}"; do
   config=()
   [ -f "$HERE/$p.toml" ] && config=(--config "$HERE/$p.toml")
   "$PY" -m trackshift sweep --presets "$p" --seeds 3 --jobs "${JOBS:-1}" --out "$OUT" \
-    "${config[@]}" "${schedule[@]}" --no-report --quiet
+    "${config[@]}" "${schedule_args[@]}" --no-report --quiet
 done
