@@ -253,7 +253,8 @@ class EvaluatorNode:
         setting = self.plan.settings[cell.column]
         snapshot = self._snapshot(cell.version)
         if snapshot is None:
-            self.log.error("policy v%d could not be fetched; will retry", cell.version)
+            # Retried: at a (re)start the learner may not serve yet; a warning, not an error.
+            self.log.warning("policy v%d could not be fetched; will retry", cell.version)
             self.plan.requeue(cell)
             time.sleep(0.5)
             return
@@ -287,8 +288,10 @@ class EvaluatorNode:
             )
         )
         if reply is None or not reply.ok:
-            self.log.error(
-                "simulator refused env %s: %s", env, reply.error if reply else "no reply"
+            self.log.warning(
+                "simulator refused env %s: %s; will retry",
+                env,
+                reply.error if reply else "no reply",
             )
             self.job = self.cell = None
             self.plan.requeue(cell)
