@@ -288,11 +288,10 @@ class EvaluatorNode:
             )
         )
         if reply is None or not reply.ok:
-            self.log.warning(
-                "simulator refused env %s: %s; will retry",
-                env,
-                reply.error if reply else "no reply",
-            )
+            if reply is None:  # the simulator not up yet (a restart): retried, a warning
+                self.log.warning("simulator did not answer for env %s; will retry", env)
+            else:  # a refusal is the simulator saying no: an error, retried all the same
+                self.log.error("simulator refused env %s: %s; will retry", env, reply.error)
             self.job = self.cell = None
             self.plan.requeue(cell)
             time.sleep(0.5)
