@@ -39,14 +39,11 @@ def run_row(results: dict[str, Any]) -> dict[str, Any]:
 
 def collect(root: Path) -> dict[str, list[dict[str, Any]]]:
     """preset -> one row per finished run, by seed."""
-    found = sorted({p.parent.parent.name for p in root.glob("*/seed*/results.json")})
-    order = [p for p in PRESETS if p in found] + sorted(set(found) - set(PRESETS))
-    table = {}
-    for preset in order:
-        files = sorted((root / preset).glob("seed*/results.json"))
-        rows = [run_row(json.loads(f.read_text())) for f in files]
-        table[preset] = sorted(rows, key=lambda r: r["seed"])
-    return table
+    rows: dict[str, list[dict[str, Any]]] = {}
+    for f in root.glob("*/seed*/results.json"):
+        rows.setdefault(f.parent.parent.name, []).append(run_row(json.loads(f.read_text())))
+    order = [p for p in PRESETS if p in rows] + sorted(set(rows) - set(PRESETS))
+    return {p: sorted(rows[p], key=lambda r: r["seed"]) for p in order}
 
 
 def markdown(table: dict[str, list[dict[str, Any]]]) -> str:
