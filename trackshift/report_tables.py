@@ -235,7 +235,7 @@ def csv_rows(groups: Sequence[Group]) -> list[dict[str, Any]]:
         if tr:
             for key, _ in TRANSFER_SCALARS:
                 add(g, "transfer", "matrix", "all", key, summarize([t[key] for t in tr]))
-            for key in ("forgetting", "forward_transfer"):
+            for key in ("forgetting", "forgetting_from_best", "forward_transfer"):
                 for j, col in enumerate(cols):
                     add(g, "transfer", "matrix", col, key, summarize([t[key][j] for t in tr]))
     return rows
@@ -388,6 +388,9 @@ def _transfer_section(members: Sequence[Group], cols: list[str]) -> list[str]:
     f4 = _fmt(4)
     head = ["preset", "runs", *(title for _, title in TRANSFER_SCALARS)]
     head += [f"forgetting {c.split(' ')[0]}" for c in cols[:-1]]
+    # beside it, from the best earlier policy: a first policy that later sub-tasks repaired
+    # makes the plain forgetting negative even when the repair is lost again
+    head += [f"forgetting from best {c.split(' ')[0]}" for c in cols[:-1]]
     head += [f"forward transfer {c.split(' ')[0]}" for c in cols[1:]]
     rows = []
     for g, tr in with_data:
@@ -396,7 +399,8 @@ def _transfer_section(members: Sequence[Group], cols: list[str]) -> list[str]:
             continue
         row = [g.label, str(len(tr))]
         row += [summarize([t[k] for t in tr]).text(f4) for k, _ in TRANSFER_SCALARS]
-        row += [summarize([t["forgetting"][j] for t in tr]).text(f4) for j in range(len(cols) - 1)]
+        for key in ("forgetting", "forgetting_from_best"):
+            row += [summarize([t[key][j] for t in tr]).text(f4) for j in range(len(cols) - 1)]
         row += [
             summarize([t["forward_transfer"][j] for t in tr]).text(f4) for j in range(1, len(cols))
         ]

@@ -92,10 +92,18 @@ def test_transfer_table_from_matrix(runs_root: Path, tmp_path: Path) -> None:
         rows, group="dqn-er", table="transfer", column="S3 slalom", metric="forward_transfer"
     )
     assert float(fwt["mean"]) == pytest.approx(0.3)
+    # S1: after S1 0.4, best later 0.5 (after S2), final 0.1
+    best = _cell(
+        rows, group="dqn-er", table="transfer", column="S1 straight", metric="forgetting_from_best"
+    )
+    assert float(best["mean"]) == pytest.approx(0.4)
+    plain = _cell(rows, group="dqn-er", table="transfer", column="S1 straight", metric="forgetting")
+    assert float(plain["mean"]) == pytest.approx(0.3)
     assert not [r for r in rows if r["group"] == "qtable" and r["table"] == "transfer"]
     md = (out / "tables.md").read_text()
     assert "Forgetting and transfer" in md
     assert "0.2000" in md
+    assert "forgetting from best S1" in md
 
 
 def test_every_expected_figure_is_a_png(runs_root: Path, tmp_path: Path) -> None:
