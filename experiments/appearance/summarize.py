@@ -4,8 +4,9 @@
 continual-learning claim also needs the seeds one by one, and what the forgetting costs in line
 losses. This reads ``<dir>/<preset>/seed*/results.json`` (the layout collect.sh leaves) and prints,
 per run, the forgetting of each earlier scene (docs/METRICS.md: the reward per step of the policy
-frozen at that scene's end, minus the final policy's, on that scene) and the line losses in the
-evaluation steps of the same two policies on that scene.
+frozen at that scene's end, minus the final policy's, on that scene), the forgetting from the best
+earlier policy (`forgetting_from_best`: it counts a repair of a weak first policy that is lost
+again), and the line losses in the evaluation steps of the first two policies on that scene.
 
     .venv/bin/python experiments/appearance/summarize.py results/appearance [--json]
 """
@@ -26,12 +27,13 @@ def run_row(results: dict[str, Any]) -> dict[str, Any]:
     """One run's forgetting and line losses per earlier sub-task (all but the last)."""
     matrix = results["matrix"]
     losses = matrix["line_losses"]  # rows: untrained, after S1, ...; columns: sub-tasks
-    forgetting = results["transfer"]["forgetting"]
+    transfer = results["transfer"]
     n = len(results["settings"])
     return {
         "seed": results["seed"],
-        "mean_forgetting": results["transfer"]["mean_forgetting"],
-        "forgetting": forgetting[: n - 1],
+        "mean_forgetting": transfer["mean_forgetting"],
+        "forgetting": transfer["forgetting"][: n - 1],
+        "forgetting_from_best": transfer["forgetting_from_best"][: n - 1],
         "line_losses_fresh": [losses[j + 1][j] for j in range(n - 1)],
         "line_losses_final": [losses[n][j] for j in range(n - 1)],
     }
@@ -48,17 +50,18 @@ def collect(root: Path) -> dict[str, list[dict[str, Any]]]:
 
 def markdown(table: dict[str, list[dict[str, Any]]]) -> str:
     lines = [
-        "| method | seed | mean forgetting | forgetting S1 | S2 "
+        "| method | seed | mean forgetting | forgetting S1 | S2 | from best S1 | S2 "
         "| line losses on S1: after S1 -> final | on S2: after S2 -> final |",
-        "| --- | --- | --- | --- | --- | --- | --- |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for preset, rows in table.items():
         for r in rows:
             f1, f2 = r["forgetting"][:2]
+            g1, g2 = r["forgetting_from_best"][:2]
             (a1, a2), (b1, b2) = r["line_losses_fresh"][:2], r["line_losses_final"][:2]
             lines.append(
                 f"| {preset} | {r['seed']} | {r['mean_forgetting']:.3f} | {f1:.3f} | {f2:.3f} "
-                f"| {a1} -> {b1} | {a2} -> {b2} |"
+                f"| {g1:.3f} | {g2:.3f} | {a1} -> {b1} | {a2} -> {b2} |"
             )
     return "\n".join(lines)
 

@@ -47,6 +47,8 @@ def test_rows_per_seed_in_preset_order(tmp_path: Path) -> None:
     # forgetting of S1: after S1 0.4, final 0.1; of S2: after S2 0.45, final 0.35
     assert row["forgetting"] == pytest.approx([0.3, 0.1])
     assert row["mean_forgetting"] == pytest.approx(0.2)
+    # from the best earlier policy: S1 best 0.5 (after S2), final 0.1
+    assert row["forgetting_from_best"] == pytest.approx([0.4, 0.1])
     assert row["line_losses_fresh"] == [1, 3]
     assert row["line_losses_final"] == [40, 50]
 
@@ -59,4 +61,4 @@ def test_markdown_and_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str])
     _run(tmp_path, "dqn-er", 1)
     assert script.main([str(tmp_path)]) == 0
     out = capsys.readouterr().out
-    assert "| dqn-er | 1 | 0.200 | 0.300 | 0.100 | 1 -> 40 | 3 -> 50 |" in out
+    assert "| dqn-er | 1 | 0.200 | 0.300 | 0.100 | 0.400 | 0.100 | 1 -> 40 | 3 -> 50 |" in out
