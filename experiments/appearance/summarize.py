@@ -50,18 +50,19 @@ def collect(root: Path) -> dict[str, list[dict[str, Any]]]:
 
 def markdown(table: dict[str, list[dict[str, Any]]]) -> str:
     lines = [
-        "| method | seed | mean forgetting | forgetting S1 | S2 | from best S1 | S2 "
+        "| method | seed | mean forgetting | forgetting S1 | S2 | from best S1 "
         "| line losses on S1: after S1 -> final | on S2: after S2 -> final |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for preset, rows in table.items():
         for r in rows:
             f1, f2 = r["forgetting"][:2]
-            g1, g2 = r["forgetting_from_best"][:2]
+            # S2's best earlier policy is the one frozen after it: from best = plain there
+            g1 = r["forgetting_from_best"][0]
             (a1, a2), (b1, b2) = r["line_losses_fresh"][:2], r["line_losses_final"][:2]
             lines.append(
                 f"| {preset} | {r['seed']} | {r['mean_forgetting']:.3f} | {f1:.3f} | {f2:.3f} "
-                f"| {g1:.3f} | {g2:.3f} | {a1} -> {b1} | {a2} -> {b2} |"
+                f"| {g1:.3f} | {a1} -> {b1} | {a2} -> {b2} |"
             )
     return "\n".join(lines)
 

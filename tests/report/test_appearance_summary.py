@@ -61,4 +61,4 @@ def test_markdown_and_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str])
     _run(tmp_path, "dqn-er", 1)
     assert script.main([str(tmp_path)]) == 0
     out = capsys.readouterr().out
-    assert "| dqn-er | 1 | 0.200 | 0.300 | 0.100 | 0.400 | 0.100 | 1 -> 40 | 3 -> 50 |" in out
+    assert "| dqn-er | 1 | 0.200 | 0.300 | 0.100 | 0.400 | 1 -> 40 | 3 -> 50 |" in out
