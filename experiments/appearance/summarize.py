@@ -6,7 +6,8 @@ losses. This reads ``<dir>/<preset>/seed*/results.json`` (the layout collect.sh 
 per run, the forgetting of each earlier scene (docs/METRICS.md: the reward per step of the policy
 frozen at that scene's end, minus the final policy's, on that scene), the forgetting from the best
 earlier policy (`forgetting_from_best`: it counts a repair of a weak first policy that is lost
-again), and the line losses in the evaluation steps of the first two policies on that scene.
+again), and the line losses on that scene in the evaluation steps of the policy frozen at its end
+and of the final policy.
 
     .venv/bin/python experiments/appearance/summarize.py results/appearance [--json]
 """
