@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from protocol.keys import is_valid_id
-from services.common.config_file import ConfigError, merge, section
+from services.common.config_file import ConfigError, check_document, merge, section, seed_of
 from services.evaluator.settings import EvaluatorSettings
 from services.evaluator.settings import resolve as resolve_evaluator
 from services.learner.settings import LearnerSettings
@@ -45,8 +45,11 @@ def resolve_experiment(doc: dict[str, Any]) -> Experiment:
 
     :raises ConfigError: the first problem found, with its field.
     """
+    check_document(doc)  # a stored config.json comes here without load_document
     exp = section(doc, "experiment")
-    run_id = exp.get("run_id") or new_run_id(str(exp.get("preset", "qtable")), exp.get("seed", 1))
+    # The seed goes into a new run id: a bad one must be reported as itself.
+    seed = seed_of(doc)
+    run_id = exp.get("run_id") or new_run_id(str(exp.get("preset", "qtable")), seed)
     if not is_valid_id(run_id):
         raise ConfigError(f"[experiment].run_id: letters, digits, '-' and '_' only, got {run_id!r}")
     doc = merge(doc, {"experiment": {"run_id": run_id}})

@@ -22,6 +22,24 @@ from typing import Any
 
 SECTIONS = ("experiment", "world", "learner", "schedules", "evaluator")
 
+EXPERIMENT_KEYS = (
+    "run_id", "preset", "seed", "schedule", "train_steps", "eval_steps", "world", "realtime",
+    "resend_after", "checkpoint_every", "train_envs", "sim_processes",
+)  # fmt: skip
+"""The keys of ``[experiment]``; anything else is refused (a typo would otherwise be ignored)."""
+EVALUATOR_KEYS = ("matrix", "curve_steps", "record")
+"""The keys of ``[evaluator]``."""
+SCHEDULE_KEYS = ("subtasks",)
+"""The keys of a ``[schedules.NAME]`` table (its sub-tasks' own keys: ``schedule.SUBTASK_KEYS``).
+``[world]`` and ``[learner]`` are checked by their owners against ``world.FIELDS`` and the fields
+of ``LearnerConfig``."""
+
+MAX_SEED = 2**31 - 1
+"""Largest ``[experiment].seed`` (every generator the services seed takes it)."""
+MAX_STEPS = 10**9
+"""Largest step count of any kind (a sub-task's training steps, evaluation steps, checkpoint
+period): far above any real run, and below what the int64 message fields could overflow."""
+
 
 class ConfigError(ValueError):
     """A config file or option is wrong; the message names the file and the field."""
@@ -47,22 +65,54 @@ def load_document(path: str | Path) -> dict[str, Any]:
     return check_document(doc, str(p))
 
 
-def check_document(doc: Any, source: str = "config") -> dict[str, Any]:
-    """Check the top-level shape of an experiment document and return it.
+def check_document(doc: Any, source: str = "") -> dict[str, Any]:
+    """Check the shape of an experiment document and the keys of the sections it owns here.
 
     :param doc: the parsed document.
-    :param source: a name for error messages (the file's path).
+    :param source: a name for error messages (the file's path; empty: none).
+    :raises ConfigError: not a table of tables, an unknown section, or an unknown key of
+        ``[experiment]``, ``[evaluator]`` or a ``[schedules.NAME]`` table.
     """
+    head = f"{source}: " if source else ""
     if not isinstance(doc, dict):
-        raise ConfigError(f"{source}: the document must be a table of sections")
+        raise ConfigError(f"{head}the document must be a table of sections")
     for key, value in doc.items():
         if key not in SECTIONS:
             raise ConfigError(
-                f"{source}: unknown section [{key}]; known sections: {', '.join(SECTIONS)}"
+                f"{head}unknown section [{key}]; known sections: {', '.join(SECTIONS)}"
             )
         if not isinstance(value, dict):
-            raise ConfigError(f"{source}: [{key}] must be a table")
+            raise ConfigError(f"{head}[{key}] must be a table")
+    for name, known in (("experiment", EXPERIMENT_KEYS), ("evaluator", EVALUATOR_KEYS)):
+        check_keys(doc.get(name, {}), f"[{name}]", known, source)
+    for name, entry in doc.get("schedules", {}).items():
+        if isinstance(entry, dict):
+            check_keys(entry, f"[schedules.{name}]", SCHEDULE_KEYS, source)
     return doc
+
+
+def check_keys(
+    table: Mapping[str, Any], where: str, known: tuple[str, ...], source: str = ""
+) -> None:
+    """Refuse a key of ``table`` that is not in ``known``, naming it and listing the known ones.
+
+    :raises ConfigError: the first unknown key (sorted).
+    """
+    unknown = sorted(str(k) for k in table if k not in known)
+    if unknown:
+        head = f"{source}: " if source else ""
+        raise ConfigError(f"{head}{where}.{unknown[0]}: unknown key; known: {', '.join(known)}")
+
+
+def integer(value: Any, where: str, low: int, high: int) -> int:
+    """``value`` when it is an integer in ``low..high`` (a bool or a float such as 1.0 is not).
+
+    :param where: the field for the message, e.g. ``[experiment].seed``.
+    :raises ConfigError: naming the field and the range.
+    """
+    if not isinstance(value, int) or isinstance(value, bool) or not low <= value <= high:
+        raise ConfigError(f"{where}: an integer in {low}..{high}, got {value!r}")
+    return value
 
 
 def section(doc: Mapping[str, Any], name: str) -> dict[str, Any]:
@@ -90,23 +140,18 @@ def checkpoint_every(doc: Mapping[str, Any]) -> int:
     """Training steps between the services' checkpoints: the same cut for all three, so a
     restarted service catches up from a point the others still hold.
 
-    :raises ConfigError: not a positive integer.
+    :raises ConfigError: not an integer in 1..`MAX_STEPS`.
     """
     value = section(doc, "experiment").get("checkpoint_every", CHECKPOINT_EVERY)
-    if not isinstance(value, int) or isinstance(value, bool) or value <= 0:
-        raise ConfigError(f"[experiment].checkpoint_every: a positive integer, got {value!r}")
-    return value
+    return integer(value, "[experiment].checkpoint_every", 1, MAX_STEPS)
 
 
 def seed_of(doc: Mapping[str, Any]) -> int:
     """The experiment seed (``[experiment].seed``, default 1).
 
-    :raises ConfigError: not a non-negative integer.
+    :raises ConfigError: not an integer in 0..`MAX_SEED`.
     """
-    seed = section(doc, "experiment").get("seed", 1)
-    if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
-        raise ConfigError(f"[experiment].seed: must be a non-negative integer, got {seed!r}")
-    return seed
+    return integer(section(doc, "experiment").get("seed", 1), "[experiment].seed", 0, MAX_SEED)
 
 
 MAX_TRAIN_ENVS = 64
@@ -114,10 +159,7 @@ MAX_TRAIN_ENVS = 64
 
 
 def _positive_int(doc: Mapping[str, Any], field: str, default: int, top: int) -> int:
-    value = section(doc, "experiment").get(field, default)
-    if not isinstance(value, int) or isinstance(value, bool) or not 1 <= value <= top:
-        raise ConfigError(f"[experiment].{field}: an integer in 1..{top}, got {value!r}")
-    return value
+    return integer(section(doc, "experiment").get(field, default), f"[experiment].{field}", 1, top)
 
 
 def train_envs(doc: Mapping[str, Any]) -> int:

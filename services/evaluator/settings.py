@@ -5,7 +5,16 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from services.common.config_file import ConfigError, section, seed_of, train_envs
+from services.common.config_file import (
+    EVALUATOR_KEYS,
+    MAX_STEPS,
+    ConfigError,
+    check_keys,
+    integer,
+    section,
+    seed_of,
+    train_envs,
+)
 
 
 @dataclass(frozen=True)
@@ -39,25 +48,17 @@ def resolve(doc: dict[str, Any]) -> EvaluatorSettings:
     """
     exp = section(doc, "experiment")
     seed = seed_of(doc)
-    steps = exp.get("eval_steps", 5000)
-    if not isinstance(steps, int) or isinstance(steps, bool) or steps <= 0:
-        raise ConfigError(f"[experiment].eval_steps: must be a positive integer, got {steps!r}")
+    steps = integer(exp.get("eval_steps", 5000), "[experiment].eval_steps", 1, MAX_STEPS)
     preset = exp.get("preset", "qtable")
     if not isinstance(preset, str):
         raise ConfigError(f"[experiment].preset: must be a string, got {preset!r}")
     ev = section(doc, "evaluator")
-    unknown = set(ev) - {"matrix", "curve_steps", "record"}
-    if unknown:
-        raise ConfigError(
-            f"[evaluator]: unknown keys {sorted(unknown)}; known: matrix, curve_steps, record"
-        )
+    check_keys(ev, "[evaluator]", EVALUATOR_KEYS)
     record = ev.get("record", True)
     if not isinstance(record, bool):
         raise ConfigError(f"[evaluator].record: must be true or false, got {record!r}")
     matrix = ev.get("matrix", True)
     if not isinstance(matrix, bool):
         raise ConfigError(f"[evaluator].matrix: must be true or false, got {matrix!r}")
-    curve = ev.get("curve_steps", 1000)
-    if not isinstance(curve, int) or isinstance(curve, bool) or curve < 0:
-        raise ConfigError(f"[evaluator].curve_steps: must be an integer >= 0, got {curve!r}")
+    curve = integer(ev.get("curve_steps", 1000), "[evaluator].curve_steps", 0, MAX_STEPS)
     return EvaluatorSettings(preset, seed, steps, matrix, curve, record, train_envs(doc))

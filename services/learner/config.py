@@ -21,6 +21,27 @@ LATER_FIELDS: dict[str, Any] = {"act_first": False, "reference_period": 1}
 a checkpoint whose config lacks one was made with that value (see :func:`checkpoint_config`)."""
 
 
+MAX_PERIOD = 10**9
+"""Largest period in steps (target copies, snapshots, checkpoints, re-scoring, references)."""
+INT_RANGES: dict[str, tuple[int, int]] = {
+    "n_bins": (1, 10_000),
+    "batch_size": (1, 4096),
+    "repeat_update": (1, 100),
+    # A transition holds two frame stacks (3 kB with 3 frames): 10**6 of them are 3 GB.
+    "buffer_size": (1, 1_000_000),
+    "memory_batch_size": (0, 4096),
+    "reference_period": (1, MAX_PERIOD),
+    "nsr_rescore_period": (1, MAX_PERIOD),
+    "target_update_period": (1, MAX_PERIOD),
+    "frame_stack": (1, 16),
+    "torch_threads": (1, 256),
+    "snapshot_period": (0, MAX_PERIOD),
+    "checkpoint_period": (0, MAX_PERIOD),
+}
+"""The range of every integer field (the upper bounds are typo guards: a stray digit must not
+allocate gigabytes or make a period that never comes)."""
+
+
 class ConfigError(ValueError):
     """An invalid learner configuration; ``field`` names the offending field."""
 
@@ -141,7 +162,11 @@ class LearnerConfig:
         for name in ("lr", "gamma", "memory_strength", "replay_ratio", "epsilon_min",
                      "epsilon_decay", "huber_delta"):  # fmt: skip
             value = getattr(self, name)
-            if not isinstance(value, int | float) or not math.isfinite(value):
+            if (
+                isinstance(value, bool)
+                or not isinstance(value, int | float)
+                or not math.isfinite(value)
+            ):
                 raise ConfigError(name, f"must be a finite number, got {value!r}")
         if self.lr <= 0:
             raise ConfigError("lr", f"must be > 0, got {self.lr}")
@@ -157,16 +182,10 @@ class LearnerConfig:
             raise ConfigError("epsilon_decay", f"must be in [0, 1), got {self.epsilon_decay}")
         if self.huber_delta <= 0:
             raise ConfigError("huber_delta", f"must be > 0, got {self.huber_delta}")
-        for name in ("n_bins", "batch_size", "repeat_update", "buffer_size", "nsr_rescore_period",
-                     "reference_period",
-                     "target_update_period", "frame_stack", "torch_threads"):  # fmt: skip
+        for name, (low, high) in INT_RANGES.items():
             value = getattr(self, name)
-            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
-                raise ConfigError(name, f"must be an int >= 1, got {value!r}")
-        for name in ("memory_batch_size", "snapshot_period", "checkpoint_period"):
-            value = getattr(self, name)
-            if not isinstance(value, int) or isinstance(value, bool) or value < 0:
-                raise ConfigError(name, f"must be an int >= 0, got {value!r}")
+            if not isinstance(value, int) or isinstance(value, bool) or not low <= value <= high:
+                raise ConfigError(name, f"must be an integer in {low}..{high}, got {value!r}")
         if not isinstance(self.act_first, bool):
             raise ConfigError("act_first", f"must be true or false, got {self.act_first!r}")
         if self.algorithm == "qtable" and self.method != "none":

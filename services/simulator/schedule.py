@@ -14,6 +14,7 @@ from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+from services.common.config_file import MAX_STEPS
 from services.simulator.tracks import known_tracks, load_track
 from services.simulator.world import apply_overrides, named_world
 
@@ -84,9 +85,13 @@ class Schedule:
         return {"name": self.name, "subtasks": [t.to_data() for t in self.subtasks]}
 
 
+SUBTASK_KEYS = ("track", "steps", "overrides")
+"""The keys of a sub-task."""
+
+
 def _check_steps(steps: Any, where: str) -> int:
-    if isinstance(steps, bool) or not isinstance(steps, int) or steps <= 0:
-        raise ValueError(f"schedule {where}: expected a positive integer, got {steps!r}")
+    if isinstance(steps, bool) or not isinstance(steps, int) or not 1 <= steps <= MAX_STEPS:
+        raise ValueError(f"schedule {where}: expected an integer in 1..{MAX_STEPS}, got {steps!r}")
     return steps
 
 
@@ -107,11 +112,10 @@ def validate(schedule: Schedule) -> None:
             raise ValueError(
                 f"schedule {where}: unknown track {task.track!r}; known tracks: {', '.join(names)}"
             )
-        if is_path:
-            try:
-                load_track(task.track)  # a track file must exist and parse
-            except ValueError as exc:
-                raise ValueError(f"schedule {where}: {exc}") from None
+        try:
+            load_track(task.track)  # a track file, or a named one, must exist and parse
+        except ValueError as exc:
+            raise ValueError(f"schedule {where}: {exc}") from None
         _check_steps(task.steps, f"{where} steps")
         if not isinstance(task.overrides, Mapping):
             raise ValueError(f"schedule {where}: overrides must be a mapping")
@@ -162,10 +166,10 @@ def named_schedule(name: str) -> Schedule:
 def _parse_subtask(item: Any, i: int) -> SubTask:
     if not isinstance(item, Mapping):
         raise ValueError(f"schedule sub-task {i}: expected a mapping, got {item!r}")
-    unknown = sorted(set(item) - {"track", "steps", "overrides"})
+    unknown = sorted(str(k) for k in set(item) - set(SUBTASK_KEYS))
     if unknown:
         raise ValueError(
-            f"schedule sub-task {i}: unknown field(s) {unknown}; known: track, steps, overrides"
+            f"schedule sub-task {i}: unknown field(s) {unknown}; known: {', '.join(SUBTASK_KEYS)}"
         )
     if "track" not in item:
         raise ValueError(f"schedule sub-task {i}: missing field 'track'")

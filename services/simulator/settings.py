@@ -10,8 +10,12 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 from services.common.config_file import (
+    MAX_STEPS,
+    SCHEDULE_KEYS,
     ConfigError,
+    check_keys,
     checkpoint_every,
+    integer,
     section,
     seed_of,
     sim_processes,
@@ -87,16 +91,13 @@ def resolve(doc: dict[str, Any]) -> SimSettings:
     schedule = _schedule(doc, exp.get("schedule", "paper"))
     train_steps = exp.get("train_steps")
     if train_steps is not None:
-        if not isinstance(train_steps, int) or isinstance(train_steps, bool) or train_steps <= 0:
-            raise ConfigError(
-                f"[experiment].train_steps: must be a positive integer, got {train_steps!r}"
-            )
+        integer(train_steps, "[experiment].train_steps", 1, MAX_STEPS)
         schedule = schedule.with_steps(train_steps)
     realtime = exp.get("realtime", False)
     if not isinstance(realtime, bool):
         raise ConfigError(f"[experiment].realtime: must be true or false, got {realtime!r}")
     resend = exp.get("resend_after", 0.5)
-    if not isinstance(resend, int | float) or not 0 < resend < 60:
+    if isinstance(resend, bool) or not isinstance(resend, int | float) or not 0 < resend < 60:
         raise ConfigError(f"[experiment].resend_after: seconds in (0, 60), got {resend!r}")
     # Every sub-task's world must build now, not at its onset hours later.
     for i, sub in enumerate(schedule.subtasks):
@@ -136,15 +137,30 @@ def with_shard(settings: SimSettings, shard: int) -> SimSettings:
     return replace(settings, shard=shard)
 
 
+def _user_schedules(doc: dict[str, Any]) -> dict[str, Schedule]:
+    """Every ``[schedules.NAME]`` of the file, parsed: a broken one is refused even when unused."""
+    out = {}
+    for name, entry in section(doc, "schedules").items():
+        where = f"[schedules.{name}]"
+        if isinstance(entry, dict):
+            check_keys(entry, where, SCHEDULE_KEYS)
+            if "subtasks" not in entry:
+                raise ConfigError(f"{where}.subtasks: missing (a list of sub-tasks)")
+            entry = entry["subtasks"]
+        try:
+            out[name] = parse_schedule(entry)
+        except (ValueError, TypeError, KeyError) as exc:
+            raise ConfigError(f"{where}: {exc}") from exc
+    return out
+
+
 def _schedule(doc: dict[str, Any], spec: Any) -> Schedule:
-    user = section(doc, "schedules")
+    user = _user_schedules(doc)
     try:
         if isinstance(spec, list | dict):
             return parse_schedule(spec)
         if isinstance(spec, str) and spec in user:
-            entry = user[spec]
-            subtasks = entry.get("subtasks") if isinstance(entry, dict) else entry
-            return parse_schedule(subtasks)
+            return user[spec]
         if isinstance(spec, str):
             return named_schedule(spec)
     except (ValueError, TypeError, KeyError) as exc:

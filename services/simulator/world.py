@@ -93,17 +93,25 @@ def _nonneg(key: str, value: Any) -> float:
     return float(value)
 
 
-def _int(key: str, value: Any, minimum: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-        raise ValueError(f"world override {key!r}: expected an integer >= {minimum}, got {value!r}")
+MAX_LATENCY_STEPS = 100
+"""Largest ``latency_steps`` (20 s of delay: far beyond any real loop)."""
+MAX_SUBSTEPS = 1000
+"""Largest ``substeps`` (0.2 ms physics steps; more would only slow the simulator down)."""
+
+
+def _int(key: str, value: Any, minimum: int, maximum: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or not minimum <= value <= maximum:
+        raise ValueError(
+            f"world override {key!r}: expected an integer in {minimum}..{maximum}, got {value!r}"
+        )
     return value
 
 
 def _validate(key: str, value: Any) -> Any:
     if key == "latency_steps":
-        return _int(key, value, 0)
+        return _int(key, value, 0, MAX_LATENCY_STEPS)
     if key == "substeps":
-        return _int(key, value, 1)
+        return _int(key, value, 1, MAX_SUBSTEPS)
     if key in ("motor_time_constant", "wheel_noise", "camera_noise"):
         return _nonneg(key, value)
     if key == "wheel_bias":

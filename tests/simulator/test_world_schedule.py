@@ -98,7 +98,7 @@ def test_parse_forms_and_with_steps() -> None:
         ([{"steps": 3}], "missing field 'track'"),
         ([{"track": "/nowhere/track.json", "steps": 3}], "does not exist"),
         ([], "no sub-tasks"),
-        ({"name": "paper", "steps": -5}, "positive integer"),
+        ({"name": "paper", "steps": -5}, r"an integer in 1\.\.1000000000"),
         (42, "expected a name"),
     ],
 )
