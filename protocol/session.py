@@ -12,12 +12,16 @@ Why this shape:
 - Frames, commands and events must be put with congestion control BLOCK and reliably: the
   default DROP lost a third of a burst (SPEC, "Zenoh pitfalls"). Use `publisher` or
   ``session.put(key, payload, **PUT_OPTIONS)``.
-- A client fails at once when no router listens, so `open_session` retries with backoff.
+- A client fails at once when no router listens, so `open_session` retries with backoff; a
+  listen address another process holds is no such case: `check_listen_free` reports it before
+  the session opens, and `open_session` gives up on it at once.
 """
 
 from __future__ import annotations
 
 import argparse
+import errno
+import ipaddress
 import json
 import logging
 import re
@@ -32,7 +36,22 @@ import zenoh
 MODES: Final[tuple[str, ...]] = ("peer", "client", "router")
 """Zenoh session modes."""
 
-_ENDPOINT_RE: Final = re.compile(r"[a-z][a-z0-9+-]*/\S+")
+HOST_PORT_PROTOCOLS: Final[tuple[str, ...]] = ("tcp", "udp", "tls", "quic", "ws")
+"""Locator protocols of the form ``PROTOCOL/HOST:PORT``."""
+PATH_PROTOCOLS: Final[tuple[str, ...]] = ("unixsock-stream",)
+"""Locator protocols of the form ``PROTOCOL/PATH``."""
+_DATAGRAM: Final = frozenset({"udp", "quic"})
+# RFC 1123 labels, plus '_' (Docker resolves compose service names such as ``my_router``).
+_HOSTNAME_RE: Final = re.compile(
+    r"(?=.{1,253}$)[A-Za-z0-9_](?:[A-Za-z0-9_-]{0,61}[A-Za-z0-9_])?"
+    r"(?:\.[A-Za-z0-9_](?:[A-Za-z0-9_-]{0,61}[A-Za-z0-9_])?)*\.?"
+)
+ENDPOINT_FORMS: Final = (
+    "expected PROTOCOL/ADDRESS:PORT (PROTOCOL one of tcp, udp, tls, quic, ws; ADDRESS a host "
+    "name, an IPv4 address or an [IPv6] one; PORT 1..65535, or 0 to listen on any free one) "
+    "or unixsock-stream/PATH, e.g. "
+    "tcp/127.0.0.1:7447"
+)
 
 PUT_OPTIONS: Final[dict[str, Any]] = {"congestion_control": zenoh.CongestionControl.BLOCK}
 """Keyword arguments for ``session.put`` of frames, commands and events: BLOCK, never DROP.
@@ -45,15 +64,104 @@ class SessionOpenError(RuntimeError):
     """`open_session` gave up: no Zenoh peer or router could be reached."""
 
 
-def _check_endpoints(values: Sequence[str], flag: str) -> list[str]:
+class EndpointInUseError(SessionOpenError, ValueError):
+    """A listen endpoint's address is taken by another process: retrying cannot help.
+
+    A `ValueError` too, so the commands report it like any other bad option (exit 2)."""
+
+
+def split_endpoint(value: str, flag: str, *, listen: bool = False) -> tuple[str, str, int | None]:
+    """Check a Zenoh endpoint's syntax; return (protocol, host or path, port or None).
+
+    Metadata (``?...``) and a config part (``#...``) after the address are allowed and not
+    looked into. Port 0 (any free port) is accepted for a listen endpoint only.
+
+    :param flag: the option for the message (``--listen``, ``--connect``).
+    :param listen: the endpoint is listened on (not connected to).
+    :raises ValueError: one line naming the flag, the endpoint and the accepted forms.
+    """
+
+    def bad(reason: str) -> ValueError:
+        return ValueError(f"{flag} {value!r}: {reason}; {ENDPOINT_FORMS}")
+
+    if not isinstance(value, str) or not value:
+        raise bad("not a Zenoh endpoint")
+    proto, slash, rest = value.partition("/")
+    address = re.split(r"[?#]", rest, maxsplit=1)[0]
+    if not slash or not address:
+        raise bad("not a Zenoh endpoint")
+    if proto in PATH_PROTOCOLS:
+        if any(c.isspace() for c in address):
+            raise bad("a socket path without spaces is needed")
+        return proto, address, None
+    if proto not in HOST_PORT_PROTOCOLS:
+        raise bad(f"unknown protocol {proto!r}")
+    host, colon, port_text = address.rpartition(":")
+    if not colon or not host:
+        raise bad("ADDRESS:PORT needed after the protocol")
+    if host.startswith("[") and host.endswith("]"):
+        try:
+            ipaddress.IPv6Address(host[1:-1].split("%", 1)[0])
+        except ValueError:
+            raise bad(f"{host} is not an IPv6 address") from None
+        host = host[1:-1]
+    elif _HOSTNAME_RE.fullmatch(host) is None:
+        raise bad(f"{host!r} is not a host name or an IPv4 address (IPv6 goes in brackets)")
+    low = 0 if listen else 1
+    if not port_text.isdigit() or not low <= int(port_text) <= 65535:
+        raise bad(f"port {port_text!r} is not a number in {low}..65535")
+    return proto, host, int(port_text)
+
+
+def check_endpoints(values: Sequence[str], flag: str, *, listen: bool = False) -> list[str]:
+    """The endpoints, each checked with `split_endpoint` (a lone string counts as one).
+
+    :raises ValueError: the first malformed one, naming ``flag``.
+    """
     if isinstance(values, str):  # a lone string would be iterated per character
         values = [values]
-    out = []
     for value in values:
-        if not isinstance(value, str) or _ENDPOINT_RE.fullmatch(value) is None:
-            raise ValueError(f"{flag}: {value!r} is not a Zenoh endpoint like tcp/127.0.0.1:7447")
-        out.append(value)
-    return out
+        split_endpoint(value, flag, listen=listen)
+    return list(values)
+
+
+def check_listen_free(values: Sequence[str], flag: str = "--listen") -> None:
+    """Refuse a listen endpoint whose address another process holds, before anything starts.
+
+    Only ``tcp``/``tls``/``ws`` (a stream socket) and ``udp``/``quic`` (a datagram socket)
+    endpoints on a concrete port are probed, by binding that address for a moment (with
+    SO_REUSEADDR for a stream, as a listener sets it, so a closed connection's TIME_WAIT does
+    not count as taken). Anything the probe cannot decide (no such host here, no IPv6) is
+    left for Zenoh to report.
+
+    :raises EndpointInUseError: the address is taken, naming the flag and the endpoint.
+    :raises ValueError: a malformed endpoint.
+    """
+    for value in check_endpoints(values, flag, listen=True):
+        proto, host, port = split_endpoint(value, flag, listen=True)
+        if port is None or port == 0:
+            continue
+        kind = socket.SOCK_DGRAM if proto in _DATAGRAM else socket.SOCK_STREAM
+        try:
+            family, _, _, _, addr = socket.getaddrinfo(host, port, type=kind)[0]
+            sock = socket.socket(family, kind)
+        except OSError:
+            continue
+        with sock:
+            if kind == socket.SOCK_STREAM:
+                sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            try:
+                sock.bind(addr)
+            except OSError as exc:
+                if exc.errno == errno.EADDRINUSE:
+                    raise EndpointInUseError(_in_use(flag, value)) from None
+
+
+def _in_use(flag: str, endpoint: str) -> str:
+    return (
+        f"{flag} {endpoint}: address already in use (another process listens there); "
+        "choose another port"
+    )
 
 
 def _is_zenoh_default_listen(value: Any) -> bool:
@@ -82,8 +190,8 @@ def zenoh_config(
     """
     if mode is not None and mode not in MODES:
         raise ValueError(f"--mode: {mode!r} is not one of {', '.join(MODES)}")
-    connect = _check_endpoints(connect, "--connect")
-    listen = _check_endpoints(listen, "--listen")
+    connect = check_endpoints(connect, "--connect")
+    listen = check_endpoints(listen, "--listen", listen=True)
     if config_file is not None:
         path = Path(config_file)
         if not path.is_file():
@@ -231,6 +339,7 @@ def open_session(config: zenoh.Config, retries: int = 20, backoff: float = 0.1) 
     :param config: from `zenoh_config`.
     :param retries: attempts after the first before giving up.
     :param backoff: first wait in seconds; doubled each attempt, capped at 2 s.
+    :raises EndpointInUseError: at once, when a listen endpoint's address is taken.
     :raises SessionOpenError: when every attempt failed, naming mode and endpoints.
     """
     delay = backoff
@@ -238,6 +347,13 @@ def open_session(config: zenoh.Config, retries: int = 20, backoff: float = 0.1) 
         try:
             return zenoh.open(config)
         except zenoh.ZError as exc:
+            if "Address already in use" in str(exc):
+                # A listener cannot bind: unlike a router not up yet, waiting will not mend it.
+                listen = json.loads(config.get_json("listen/endpoints"))
+                taken = [e for e in listen if isinstance(listen, list) and e in str(exc)]
+                raise EndpointInUseError(
+                    _in_use("listen", taken[0]) if taken else f"listen {listen}: {exc}"
+                ) from None
             if attempt == retries:
                 mode = config.get_json("mode")
                 connect = config.get_json("connect/endpoints")

@@ -24,6 +24,8 @@ from typing import Any
 
 import zenoh
 
+from protocol.session import check_endpoints, check_listen_free
+
 log = logging.getLogger("trackshift.router")
 
 DEFAULT_LISTEN: tuple[str, ...] = ("tcp/127.0.0.1:7447",)
@@ -100,12 +102,10 @@ def router_config(settings: RouterSettings) -> zenoh.Config:
     else:
         endpoints = []  # keep the file's
     if endpoints:
-        for endpoint in endpoints:
-            if "/" not in endpoint:
-                raise RouterConfigError(
-                    f"--listen {endpoint!r}: expected PROTOCOL/ADDRESS:PORT, "
-                    "e.g. tcp/127.0.0.1:7447"
-                )
+        try:
+            check_endpoints(endpoints, "--listen", listen=True)
+        except ValueError as exc:
+            raise RouterConfigError(str(exc)) from None
         try:
             _set(config, "listen/endpoints", endpoints)
         except Exception as exc:
@@ -176,8 +176,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of `trackshift router`.
 
     :param argv: the arguments after ``router``.
-    :returns: 0 after a clean shutdown on SIGINT/SIGTERM, 2 on unusable settings, 1 when Zenoh
-        cannot open the router.
+    :returns: 0 after a clean shutdown on SIGINT/SIGTERM, 2 on unusable settings or a listen
+        address another process holds, 1 when Zenoh cannot open the router otherwise.
     """
     args = _parser().parse_args(list(sys.argv[1:] if argv is None else argv))
     logging.basicConfig(
@@ -194,12 +194,14 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     previous = {sig: signal.signal(sig, _on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
+        # A taken port is reported at once, by name, like any bad option.
+        check_listen_free(listen_endpoints(router_config(settings)), "--listen")
         serve(
             settings,
             stop,
             on_ready=lambda _s: print("router ready", flush=True),
         )
-    except RouterConfigError as exc:
+    except ValueError as exc:  # RouterConfigError, EndpointInUseError, a malformed endpoint
         print(f"trackshift router: {exc}", file=sys.stderr)
         return 2
     except zenoh.ZError as exc:

@@ -35,9 +35,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
+from services.common.config_file import MAX_SEED, MAX_STEPS
 from services.common.runtime import atomic_write_json
 
 SCHEMA = "trackshift.sweep/1"
+MAX_JOBS = 256
+"""Largest ``--jobs`` (a typo guard: each run is three processes)."""
+MAX_SEEDS = 1000
+"""Largest ``--seeds`` (a typo guard: the grid is planned up front)."""
 LOG_TAIL_LINES = 25
 STOP_GRACE_S = 30.0
 """How long an interrupted ``up`` may take to stop its three services before it is killed."""
@@ -79,12 +84,16 @@ class SweepConfig:
             raise ValueError(f"presets: listed twice in {list(self.presets)}")
         if not self.seeds or len(set(self.seeds)) != len(self.seeds):
             raise ValueError(f"seeds: need distinct seeds, got {list(self.seeds)}")
-        if self.jobs < 1:
-            raise ValueError(f"jobs: must be at least 1, got {self.jobs}")
+        bad = [s for s in self.seeds if not _is_int(s) or not 0 <= s <= MAX_SEED]
+        if bad:
+            raise ValueError(f"seeds: each an integer in 0..{MAX_SEED}, got {bad[0]!r}")
+        if not _is_int(self.jobs) or not 1 <= self.jobs <= MAX_JOBS:
+            raise ValueError(f"jobs: an integer in 1..{MAX_JOBS}, got {self.jobs!r}")
         for name in ("train_steps", "eval_steps"):
             value = getattr(self, name)
-            if value is not None and value < 1:
-                raise ValueError(f"{name.replace('_', '-')}: must be positive, got {value}")
+            if value is not None and (not _is_int(value) or not 1 <= value <= MAX_STEPS):
+                flag = name.replace("_", "-")
+                raise ValueError(f"{flag}: an integer in 1..{MAX_STEPS}, got {value!r}")
         if not self.up_command:
             raise ValueError("up_command: empty")
 
@@ -100,6 +109,10 @@ class SweepConfig:
         if self.eval_steps is not None:
             args += ["--eval-steps", str(self.eval_steps)]
         return args
+
+
+def _is_int(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
 
 
 @dataclass
@@ -398,10 +411,15 @@ def config_from_args(args: argparse.Namespace) -> SweepConfig:
             raise ValueError(f"presets: unknown {unknown}; known: {', '.join(PRESETS)}")
     if args.config is not None and not Path(args.config).is_file():
         raise ValueError(f"config: no such file {args.config}")
-    if args.seeds < 1:
-        raise ValueError(f"seeds: must be at least 1, got {args.seeds}")
+    if not 1 <= args.seeds <= MAX_SEEDS:
+        raise ValueError(f"seeds: an integer in 1..{MAX_SEEDS}, got {args.seeds}")
+    if not 0 <= args.seed_base <= MAX_SEED - args.seeds + 1:
+        raise ValueError(
+            f"seed-base: the seeds seed-base .. seed-base + seeds - 1 must lie in 0..{MAX_SEED}, "
+            f"got seed-base {args.seed_base}"
+        )
     up = tuple(shlex.split(args.up_command)) if args.up_command else SweepConfig.up_command
-    return SweepConfig(
+    cfg = SweepConfig(
         presets=presets,
         seeds=tuple(range(args.seed_base, args.seed_base + args.seeds)),
         out=Path(args.out).resolve(),
@@ -415,6 +433,24 @@ def config_from_args(args: argparse.Namespace) -> SweepConfig:
         quiet=args.quiet,
         fresh=args.fresh,
     )
+    if args.up_command is None:
+        _check_experiments(cfg)
+    return cfg
+
+
+def _check_experiments(cfg: SweepConfig) -> None:
+    """Resolve every preset's experiment as ``up`` will, so that a broken ``--config`` or option
+    is refused before any run starts, not once per run."""
+    from services.common.config_file import check_document, load_document, merge
+    from trackshift.experiment import resolve_experiment
+
+    doc = load_document(cfg.config) if cfg.config is not None else check_document({})
+    given = {"schedule": cfg.schedule, "train_steps": cfg.train_steps,
+             "eval_steps": cfg.eval_steps}  # fmt: skip
+    overrides = {k: v for k, v in given.items() if v is not None}
+    for preset in cfg.presets:
+        exp = {**overrides, "preset": preset, "seed": cfg.seeds[0], "run_id": "check"}
+        resolve_experiment(merge(doc, {"experiment": exp}))
 
 
 def main(argv: Sequence[str] | None = None) -> int:

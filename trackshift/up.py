@@ -38,8 +38,11 @@ from typing import IO, Any
 
 from protocol.keys import TRAIN_ENV, Keys, simulator_service
 from services.common.config_file import (
+    MAX_SEED,
+    MAX_STEPS,
     ConfigError,
     check_document,
+    integer,
     load_document,
     merge,
     section,
@@ -70,6 +73,8 @@ def shard_of(name: str) -> int | None:
 
 
 NO_RESTART = "a run with train_envs > 1 cannot restart a service (no checkpoints)"
+MAX_RESTARTS = 1000
+"""Largest ``--restarts`` (a typo guard)."""
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -117,6 +122,11 @@ def build_parser() -> argparse.ArgumentParser:
 def experiment_document(args: argparse.Namespace) -> dict[str, Any]:
     """The experiment document from ``--config`` and the command-line overrides."""
     doc = load_document(args.config) if args.config else check_document({})
+    # A flag's value is reported as the flag, not as the [experiment] key it sets.
+    for flag, low, high in (("train_steps", 1, MAX_STEPS), ("eval_steps", 1, MAX_STEPS),
+                            ("seed", 0, MAX_SEED)):  # fmt: skip
+        if getattr(args, flag) is not None:
+            integer(getattr(args, flag), "--" + flag.replace("_", "-"), low, high)
     overrides: dict[str, Any] = {}
     for flag, key in (
         ("preset", "preset"),
@@ -420,6 +430,9 @@ class Monitor:
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(None if argv is None else list(argv))
     try:
+        if not 0 <= args.restarts <= MAX_RESTARTS:
+            raise ConfigError(f"--restarts: an integer in 0..{MAX_RESTARTS}, got {args.restarts}")
+        _check_listen(args.listen)
         doc = experiment_document(args)
         exp = resolve_experiment(doc)
         run_dir = Path(args.run_dir or Path("runs") / exp.run_id).resolve()
@@ -540,6 +553,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     for line in _service_report(run_dir, services):
         print(line)
     return 0
+
+
+def _check_listen(endpoints: Sequence[str]) -> None:
+    """The extra ``--listen`` endpoints: well formed and free, or a `ConfigError` (exit 2)."""
+    from protocol.session import check_listen_free
+
+    try:
+        check_listen_free(endpoints, "--listen")
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
 
 
 def _service_report(run_dir: Path, services: list[Service]) -> list[str]:

@@ -168,7 +168,7 @@ def run_service(
         like a bad file (None: the settings as resolved).
     """
     from protocol.keys import Keys
-    from protocol.session import open_session, zenoh_config
+    from protocol.session import check_listen_free, open_session, zenoh_config
 
     parser = service_parser(name, description)
     if add_args is not None:
@@ -185,6 +185,7 @@ def run_service(
         config = zenoh_config(
             mode=args.mode, connect=args.connect, listen=args.listen, config_file=args.zenoh_config
         )
+        check_listen_free(args.listen)
     except (ConfigError, ValueError) as exc:
         print(f"trackshift {name}: {exc}", file=sys.stderr)
         return 2

@@ -132,10 +132,12 @@ def test_two_clients_exchange_a_message_through_trackshift_router() -> None:
 
 
 @pytest.mark.timeout(60)
-def test_router_refuses_a_taken_port() -> None:
+def test_router_refuses_a_taken_port(capsys: pytest.CaptureFixture[str]) -> None:
     port = free_port()
     with router_process(["--listen", f"tcp/127.0.0.1:{port}"]):
-        assert main(["--listen", f"tcp/127.0.0.1:{port}"]) == 1
+        assert main(["--listen", f"tcp/127.0.0.1:{port}"]) == 2
+    err = capsys.readouterr().err
+    assert f"--listen tcp/127.0.0.1:{port}: address already in use" in err
 
 
 @pytest.mark.timeout(60)

@@ -127,7 +127,7 @@ def test_bad_options_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) 
     assert "presets: unknown ['nope']" in capsys.readouterr().err
     assert main(["--presets", "qtable", "--seeds", "0", "--out", str(tmp_path)]) == 2
     assert main(["--presets", "qtable", "--seeds", "1", "--jobs", "0", "--out", str(tmp_path)]) == 2
-    assert "jobs: must be at least 1" in capsys.readouterr().err
+    assert "jobs: an integer in 1..256, got 0" in capsys.readouterr().err
 
 
 @pytest.mark.slow
