@@ -96,6 +96,11 @@ def test_unknown_keys_of_every_section_are_refused(doc: dict, field: str, known:
     assert field in message and known in message
 
 
+def test_an_unknown_world_is_named_as_the_experiment_key() -> None:
+    message = refused({"experiment": {"world": "moon"}})
+    assert message == "[experiment].world: unknown world 'moon'; known worlds: default, ideal"
+
+
 def test_an_unused_user_schedule_is_checked_too() -> None:
     message = refused({"schedules": {"spare": [{"track": "nowhere"}]}})
     assert "[schedules.spare]" in message and "unknown track 'nowhere'" in message

@@ -85,7 +85,11 @@ def resolve(doc: dict[str, Any]) -> SimSettings:
     seed = seed_of(doc)
     world_name = exp.get("world", "default")
     try:
-        world = apply_overrides(named_world(world_name), section(doc, "world"))
+        named = named_world(world_name)
+    except (ValueError, TypeError, KeyError) as exc:
+        raise ConfigError(f"[experiment].world: {exc}") from exc
+    try:
+        world = apply_overrides(named, section(doc, "world"))
     except (ValueError, TypeError, KeyError) as exc:
         raise ConfigError(f"[world]: {exc}") from exc
     schedule = _schedule(doc, exp.get("schedule", "paper"))
