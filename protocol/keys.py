@@ -66,6 +66,21 @@ def train_env_id(index: int) -> str:
     return TRAIN_ENV if index == 0 else f"{TRAIN_ENV}-{index}"
 
 
+EVAL_ENV_PREFIX: Final[str] = "eval-"
+"""Env ids of the evaluator's envs start with it (``eval-r1-c0``, ``eval-v7``)."""
+
+
+def is_eval_env_id(value: object) -> bool:
+    """Whether ``value`` is an evaluation env's id: a valid id starting with ``eval-``, more
+    after it. The simulator opens and closes only such envs on request."""
+    return (
+        is_valid_id(value)
+        and isinstance(value, str)
+        and value.startswith(EVAL_ENV_PREFIX)
+        and len(value) > len(EVAL_ENV_PREFIX)
+    )
+
+
 def simulator_service(shard: int) -> str:
     """Service name (liveliness token, log and stats file) of simulator process ``shard``:
     ``simulator`` for 0 (a one-process run's), then ``simulator-1``, ``simulator-2``, ...

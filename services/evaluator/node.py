@@ -34,12 +34,18 @@ from protocol.messages import (
 )
 from protocol.session import publisher
 from services.common.config_file import CHECKPOINT_EVERY
-from services.common.ordering import InOrder
+from services.common.ordering import InOrder, digest_of
 from services.common.runtime import (
     atomic_write_bytes,
     atomic_write_json,
     run_service,
     write_service_stats,
+)
+from services.evaluator.consistency import (
+    check_announce,
+    check_event,
+    snapshot_fits_cell,
+    snapshot_matches,
 )
 from services.evaluator.jobs import EvalJob
 from services.evaluator.metrics import EpisodeTracker
@@ -86,6 +92,11 @@ class EvaluatorNode:
         self.plan = EvalPlan(settings.eval_steps, settings.matrix, settings.curve_steps)
         self.plan.add_policy(0, 0)  # version 0 is the untrained policy, announced at start
         self.snapshot_cache: dict[int, PolicySnapshot] = {}
+        """Snapshots fetched and found to be the announced ones (not checkpointed: a restarted
+        evaluator gets the announcements again, the learner repeats them for a new token)."""
+        self.announced: dict[int, PolicyAnnounce] = {}
+        """Announcements accepted (their snapshot verified), by version."""
+        self.waiting_for: set[int] = set()
         self.curve: list[dict[str, Any]] = []
         self.job: EvalJob | None = None
         self.cell: Cell | None = None
@@ -176,10 +187,7 @@ class EvaluatorNode:
                 self.rejects.reject(key, "env_mismatch")
                 return
             if env == TRAIN:
-                for ready in self.train_order.push(frame.seq, frame):
-                    self._on_train_frame(ready)
-                if self.train_order.gap:
-                    self._request_replay()
+                self._offer_train_frame(key, frame, payload)
             elif self.job is not None and env == self.job.env:
                 self._on_eval_frame(frame)
         elif kind == "stats":
@@ -198,12 +206,59 @@ class EvaluatorNode:
                 self._on_subtask_event(event)
         elif kind == "announce":
             ann = try_decode(payload, PolicyAnnounce, key, self.rejects)
-            if ann is None:
-                return
-            if ann.reason == "subtask_end":
-                self.plan.add_policy(ann.subtask + 1, ann.version)
-            elif ann.reason == "periodic" and ann.subtask >= 0:
-                self.plan.add_curve_point(ann.version, ann.subtask, ann.step)
+            if ann is not None:
+                self._on_announce(key, ann)
+
+    def _offer_train_frame(self, key: str, frame: Frame, payload: bytes) -> None:
+        """A training frame, counted only if it is the next in seq order (``InOrder``)."""
+        verdict = self.train_order.offer(frame.seq, digest_of(payload), final=frame.final)
+        if verdict == "conflict":
+            self.rejects.reject(key, "conflicting_duplicate")
+        elif verdict == "ahead":
+            self._request_replay()
+        elif verdict in ("taken", "resynced"):
+            if verdict == "resynced":
+                self.log.warning("went on at training frame %d: the history misses the frames "
+                                 "before it", frame.seq)  # fmt: skip
+            self._on_train_frame(frame)
+
+    def _on_announce(self, key: str, ann: PolicyAnnounce) -> None:
+        """Accept an announcement that fits the schedule and whose snapshot, fetched now, is
+        the one announced; a repeated one (the learner re-announces) is taken once."""
+        if ann.reason not in ("initial", "subtask_end", "periodic"):
+            return
+        known = self.announced.get(ann.version)
+        if known == ann:
+            return
+        facts = self.settings.schedule
+        problem = None
+        if known is not None:
+            problem = f"version {ann.version} was announced as {known}"
+        elif facts is not None:
+            problem = check_announce(facts, ann, self.plan.rows)
+        if problem is not None:
+            self.rejects.reject(key, "announce_mismatch")
+            self.log.warning("announcement of v%d (%s) refused: %s", ann.version, ann.reason,
+                             problem)  # fmt: skip
+            return
+        snap = self._fetch_snapshot(ann.version)
+        if snap is None or not snapshot_matches(ann, snap):
+            self.rejects.reject(key, "announce_unverified" if snap is None
+                                else "snapshot_mismatch")  # fmt: skip
+            self.log.warning("announcement of v%d (%s) refused: %s", ann.version, ann.reason,
+                             "no snapshot" if snap is None else "its snapshot differs")  # fmt: skip
+            return
+        self.announced[ann.version] = ann
+        self.snapshot_cache[ann.version] = snap
+        if ann.reason == "subtask_end":
+            self.plan.add_policy(ann.subtask + 1, ann.version)
+        elif ann.reason == "periodic" and ann.version not in self._curve_versions():
+            self.plan.add_curve_point(ann.version, ann.subtask, ann.step)
+
+    def _curve_versions(self) -> set[int]:
+        """Versions with a learning-curve point, waiting or done (derived from checkpointed
+        state, so a re-announcement after a restart adds none twice)."""
+        return {c.version for c in self.plan.curve} | {p["policy_version"] for p in self.curve}
 
     def _on_train_frame(self, frame: Frame) -> None:
         """Count the next training frame in seq order (history, episodes, recording)."""
@@ -227,6 +282,13 @@ class EvaluatorNode:
             self._checkpoint()
 
     def _on_subtask_event(self, event: SubtaskEvent) -> None:
+        facts = self.settings.schedule
+        problem = check_event(facts, event) if facts is not None else None
+        if problem is not None:
+            self.rejects.reject(self.keys.subtask(TRAIN), "schedule_mismatch")
+            self.log.warning("sub-task event %s %d refused: %s", event.kind, event.index,
+                             problem)  # fmt: skip
+            return
         self.schedule_count = event.count
         if event.kind == "schedule_done":
             self.schedule_done = True
@@ -252,11 +314,16 @@ class EvaluatorNode:
             return
         setting = self.plan.settings[cell.column]
         snapshot = self._snapshot(cell.version)
-        if snapshot is None:
-            # Retried: at a (re)start the learner may not serve yet; a warning, not an error.
-            self.log.warning("policy v%d could not be fetched; will retry", cell.version)
+        if snapshot is None or not snapshot_fits_cell(cell, snapshot):
+            # Waits: a policy is evaluated once its announcement has been verified (a
+            # restarted evaluator gets the announcements again from the learner).
+            if snapshot is not None:
+                self.rejects.reject(self.keys.snapshot(cell.version), "snapshot_mismatch")
+            if cell.version not in self.waiting_for:
+                self.waiting_for.add(cell.version)
+                self.log.warning("policy v%d not verified yet; waiting for its announcement",
+                                 cell.version)  # fmt: skip
             self.plan.requeue(cell)
-            time.sleep(0.5)
             return
         policy = GreedyPolicy.from_snapshot(
             snapshot.kind, snapshot.metadata, snapshot.weights, seed=self.settings.seed
@@ -453,18 +520,19 @@ class EvaluatorNode:
         reply = self._control(
             EnvControl(op="replay", env=TRAIN, track="", overrides={}, seed=0, from_seq=first)
         )
-        if reply is not None and not reply.ok:
-            self.log.error("the simulator cannot replay from seq %d: %s; the history will miss "
-                           "those frames", first, reply.error)  # fmt: skip
-            self.train_order.next_seq = min(self.train_order.held)
+        if reply is None:
+            return
+        if reply.ok:
+            self.train_order.filled()  # the frames come in order now
+        else:
+            self.log.error("the simulator cannot replay from seq %d: %s; going on at its next "
+                           "pending frame, the history will miss those before", first,
+                           reply.error)  # fmt: skip
+            self.train_order.resync()
 
     def _snapshot(self, version: int) -> PolicySnapshot | None:
-        if version not in self.snapshot_cache:
-            snap = self._fetch_snapshot(version)
-            if snap is None:
-                return None
-            self.snapshot_cache[version] = snap
-        return self.snapshot_cache[version]
+        """The verified snapshot of ``version``, None before its announcement was accepted."""
+        return self.snapshot_cache.get(version)
 
     def _fetch_snapshot(self, version: int) -> PolicySnapshot | None:
         key = self.keys.snapshot(version)
@@ -564,6 +632,7 @@ class EvaluatorNode:
             self.log,
             eval_steps=self.eval_steps_done,
             eval_wall_s=self.eval_wall_s,
+            **self.train_order.stats(),
         )
 
 

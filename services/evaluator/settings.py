@@ -6,6 +6,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from services.common.config_file import ConfigError, section, seed_of, train_envs
+from services.common.schedule_facts import ScheduleFacts, schedule_facts
 
 
 @dataclass(frozen=True)
@@ -30,6 +31,9 @@ class EvaluatorSettings:
     """Training envs the learner acts in (``[experiment].train_envs``). The history metrics and
     episodes come from the first (``train``); the others run the same schedule in step with it
     and count in the timing's ``env_steps_per_s``."""
+    schedule: ScheduleFacts | None = None
+    """The training schedule, resolved as the simulator resolves it: sub-task events, policy
+    announcements and snapshots that contradict it are refused. None: not known, believed."""
 
 
 def resolve(doc: dict[str, Any]) -> EvaluatorSettings:
@@ -60,4 +64,6 @@ def resolve(doc: dict[str, Any]) -> EvaluatorSettings:
     curve = ev.get("curve_steps", 1000)
     if not isinstance(curve, int) or isinstance(curve, bool) or curve < 0:
         raise ConfigError(f"[evaluator].curve_steps: must be an integer >= 0, got {curve!r}")
-    return EvaluatorSettings(preset, seed, steps, matrix, curve, record, train_envs(doc))
+    return EvaluatorSettings(
+        preset, seed, steps, matrix, curve, record, train_envs(doc), schedule_facts(doc)
+    )

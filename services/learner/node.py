@@ -36,7 +36,7 @@ from protocol.messages import (
 )
 from protocol.session import publisher
 from services.common.config_file import CHECKPOINT_EVERY
-from services.common.ordering import InOrder
+from services.common.ordering import InOrder, digest_of
 from services.common.runtime import (
     atomic_write_bytes,
     run_service,
@@ -136,8 +136,7 @@ class LearnerNode:
                         self._request_replay()
                     continue
                 if kind == "done":
-                    if try_decode(payload, RunDone, k.eval_done(), self.rejects) is not None:
-                        self.done = True
+                    self._on_done(payload)
                     continue
                 if kind == "alive":
                     self._on_alive(*payload)
@@ -179,14 +178,21 @@ class LearnerNode:
         frame = try_decode(payload, Frame, self.frame_key, self.rejects)
         if frame is None:
             return
-        if frame.seq == self.last_seq and self.last_command is not None:
-            # The simulator re-sent a frame: our command was lost or late; same again.
-            self.cmd_pub.put(self.last_command)
-            return
-        for ready in self.order.push(frame.seq, frame):
-            self._on_frame(ready, self.cmd_pub.put)
-        if self.order.gap:
+        verdict = self.order.offer(frame.seq, digest_of(payload), final=frame.final)
+        if verdict == "conflict":
+            # Same seq as a frame already learned from, other content: not the simulator's.
+            self.rejects.reject(self.frame_key, "conflicting_duplicate")
+        elif verdict == "duplicate":
+            if frame.seq == self.last_seq and self.last_command is not None:
+                # The simulator re-sent a frame: our command was lost or late; same again.
+                self.cmd_pub.put(self.last_command)
+        elif verdict == "ahead":
             self._request_replay()
+        else:
+            if verdict == "resynced":
+                self.log.warning("went on at the simulator's frame %d: the frames before it "
+                                 "are lost to this learner", frame.seq)  # fmt: skip
+            self._on_frame(frame, self.cmd_pub.put)
 
     def _on_frame(self, frame: Frame, send: Callable[[bytes], None]) -> None:
         """Learn from the next frame in seq order and ``send`` the command it asks for.
@@ -383,12 +389,31 @@ class LearnerNode:
             if reply.ok is None:
                 continue
             answer = try_decode(reply.ok.payload.to_bytes(), EnvControlReply, key, self.rejects)
-            if answer is not None and not answer.ok:
-                # Nothing can bring those frames back: go on from what we hold (not exact).
-                self.log.error("the simulator cannot replay from seq %d: %s; skipping the gap",
-                               self.order.next_seq, answer.error)  # fmt: skip
-                self.order.next_seq = min(self.order.held)
+            if answer is None:
+                continue
+            if answer.ok:
+                self.order.filled()  # the frames come in order now
+            else:
+                # Nothing can bring those frames back: go on at the simulator's pending frame,
+                # which it re-sends until answered (not exact).
+                self.log.error("the simulator cannot replay from seq %d: %s; going on at its "
+                               "next pending frame", self.order.next_seq, answer.error)  # fmt: skip
+                self.order.resync()
             return
+
+    def _on_done(self, payload: bytes) -> None:
+        """The run's end, believed only once we have learned from the schedule's last frame: a
+        ``RunDone`` before that cannot be the evaluator's (it waits for our last policy)."""
+        key = self.keys.eval_done()
+        if try_decode(payload, RunDone, key, self.rejects) is None:
+            return
+        total = self.settings.total_steps
+        if total is not None and (self.step < total or self.mid_step):
+            self.rejects.reject(key, "premature_done")
+            self.log.warning("RunDone at step %d of %d refused: the schedule is not done",
+                             self.step, total)  # fmt: skip
+            return
+        self.done = True
 
     def _on_alive(self, key: str, present: bool) -> None:
         try:
@@ -425,6 +450,7 @@ class LearnerNode:
             steps=self.step,
             updates=self.updates,
             held_actions=self.held_actions,
+            **self.order.stats(),
         )
 
 

@@ -10,6 +10,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from services.common.config_file import ConfigError, section, seed_of, train_envs
+from services.common.schedule_facts import schedule_facts
 from services.learner.config import ConfigError as LearnerConfigError
 from services.learner.config import LearnerConfig
 from services.learner.presets import get_preset
@@ -28,6 +29,9 @@ class LearnerSettings:
     train_envs: int = 1
     """Training envs acted in at once (``[experiment].train_envs``): batched inference, one
     update per environment step (:mod:`services.learner.rounds`)."""
+    total_steps: int | None = None
+    """Steps learned from over the whole schedule (every env's); a ``RunDone`` before them is
+    refused. None: not known, any ``RunDone`` ends the run."""
 
 
 def resolve(doc: dict[str, Any]) -> LearnerSettings:
@@ -48,4 +52,5 @@ def resolve(doc: dict[str, Any]) -> LearnerSettings:
         raise ConfigError(f"{where}: {str(exc).split(': ', 1)[-1]}") from exc
     except (ValueError, TypeError, KeyError) as exc:
         raise ConfigError(f"[learner]: {exc}") from exc
-    return LearnerSettings(str(name), config, seed, train_envs(doc))
+    total = schedule_facts(doc).total_steps
+    return LearnerSettings(str(name), config, seed, train_envs(doc), total)

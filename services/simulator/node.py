@@ -44,6 +44,7 @@ from services.common.runtime import (
     write_service_stats,
 )
 from services.simulator.checkpoint import dump_runner, load_runner
+from services.simulator.control import Refused, check_env, check_open
 from services.simulator.floor import floor_for
 from services.simulator.journal import (
     ACTION_LOG,
@@ -53,9 +54,8 @@ from services.simulator.journal import (
     regenerate,
 )
 from services.simulator.runner import CONTROL_DT, EnvRunner, Message, Phase
-from services.simulator.schedule import SubTask
 from services.simulator.settings import SimSettings, resolve, with_shard, world_for
-from services.simulator.tracks import load_track
+from services.simulator.tracks import known_tracks, load_track
 
 TRAIN = TRAIN_ENV
 WAIT_FOR = ("learner", "evaluator")
@@ -94,6 +94,9 @@ class SimulatorNode:
         self.training_started = False
         self.done = False
         self.stale = 0
+        # What an open request may name: the known tracks and the schedule's own (a track
+        # file the experiment names is the operator's, not the network's).
+        self.allowed_tracks = set(known_tracks()) | {t.track for t in settings.schedule}
         # crash recovery (lockstep): checkpoints and the action log on disk
         self.state_dir = run_dir / "state" if run_dir is not None else None
         self.action_log: ActionLog | None = None
@@ -327,51 +330,56 @@ class SimulatorNode:
                 self._start_training()
         elif kind == "control":
             self._on_control(payload)
-        elif kind == "done" and try_decode(payload, RunDone, self.keys.eval_done(), self.rejects):
-            self.log.info("run done")
-            self.done = True
+        elif kind == "done":
+            self._on_done(payload)
+
+    def _on_done(self, payload: bytes) -> None:
+        """The run's end, believed only once this process's schedule is done (it published
+        ``schedule_done``): the evaluator cannot have finished before."""
+        key = self.keys.eval_done()
+        if try_decode(payload, RunDone, key, self.rejects) is None:
+            return
+        own = [self.envs.get(env) for env in self._own_train_ids()]
+        if not self.training_started or not all(r is not None and r.done for r in own):
+            self.rejects.reject(key, "premature_done")
+            self.log.warning("RunDone refused: the schedule is not done")
+            return
+        self.log.info("run done")
+        self.done = True
 
     def _on_control(self, query: zenoh.Query) -> None:
+        """Answer a control request. Everything a request asks for is checked and done (an env
+        opened: track loaded, first frame made) before the reply, so a bad request is a refusal
+        (``ok = false``, counted ``control_refused``) and never an error after an ``ok``."""
         key = self.keys.control()
         raw = query.payload.to_bytes() if query.payload is not None else b""
         request = try_decode(raw, EnvControl, key, self.rejects)
         runner: EnvRunner | None = None
+        opened: list[Message] = []
         replay: list[Message] = []
         if request is None:
             reply = EnvControlReply(env="-", ok=False, error="malformed request")
-        elif request.env in self._train_ids() and request.op != "replay":
-            reply = EnvControlReply(env=request.env, ok=False, error="the training env is mine")
-        elif request.op == "close":
-            self.envs.pop(request.env, None)
-            reply = EnvControlReply(env=request.env, ok=True, error="")
-        elif request.op == "replay":
-            live = self.envs.get(TRAIN)
-            if self.settings.train_envs > 1:
-                # No checkpoints nor action log to regenerate frames from.
-                reply = EnvControlReply(
-                    env=request.env, ok=False, error="replay needs train_envs = 1"
-                )
-            elif request.env != TRAIN or live is None or self.state_dir is None:
-                reply = EnvControlReply(
-                    env=request.env,
-                    ok=False,
-                    error="only a running, checkpointed train env replays",
-                )
-            else:
-                try:
-                    replay = regenerate(self.state_dir, request.from_seq, live.seq)
-                    reply = EnvControlReply(env=request.env, ok=True, error="")
-                except ValueError as exc:
-                    reply = EnvControlReply(env=request.env, ok=False, error=str(exc))
         else:
             try:
-                sub = SubTask(request.track, 1, dict(request.overrides))
-                world = world_for(self.settings.world, sub)
-                phase = Phase(request.track, world, None, dict(request.overrides))
-                runner = EnvRunner(request.env, [phase], request.seed, stream="eval")
+                if request.op == "replay":
+                    replay = self._replay(request)
+                elif request.op == "close":
+                    check_env(request.env)
+                    if self.envs.pop(request.env, None) is None:
+                        raise Refused(f"no env {request.env!r} is open")
+                else:
+                    runner, opened = self._open(request)
                 reply = EnvControlReply(env=request.env, ok=True, error="")
-            except (ValueError, TypeError, KeyError) as exc:
-                reply = EnvControlReply(env=request.env, ok=False, error=str(exc))
+            except Refused as exc:
+                reply = EnvControlReply(env=request.env, ok=False, error=str(exc)[:2000])
+            except Exception as exc:  # a request must never take the service down
+                self.log.exception("control request %s %s failed", request.op, request.env)
+                reply = EnvControlReply(env=request.env, ok=False,
+                                        error=f"failed: {type(exc).__name__}")  # fmt: skip
+            if not reply.ok:
+                self.rejects.reject(key, "control_refused")
+                self.log.warning("refused %s of env %s: %s", request.op, request.env,
+                                 reply.error)  # fmt: skip
         query.reply(key, encode(reply))
         query.drop()
         if replay:
@@ -382,7 +390,42 @@ class SimulatorNode:
                 pubs[TRAIN].put(encode(msg))
         if runner is not None:
             self._add_env(runner)
-            self._publish(runner, runner.start())
+            self._publish(runner, opened)
+
+    def _replay(self, request: EnvControl) -> list[Message]:
+        """The training env's messages from ``request.from_seq`` on (none when nothing is
+        missing: the request's seq is past the last frame).
+
+        :raises Refused: this simulator cannot replay that env.
+        """
+        live = self.envs.get(TRAIN)
+        if self.settings.train_envs > 1:
+            # No checkpoints nor action log to regenerate frames from.
+            raise Refused("replay needs train_envs = 1")
+        if request.env != TRAIN or live is None or self.state_dir is None:
+            raise Refused("only a running, checkpointed train env replays")
+        try:
+            return regenerate(self.state_dir, request.from_seq, live.seq)
+        except ValueError as exc:
+            raise Refused(str(exc)) from None
+
+    def _open(self, request: EnvControl) -> tuple[EnvRunner, list[Message]]:
+        """An evaluation env on a known track, started: its runner and first messages.
+
+        :raises Refused: the request fails a check (:func:`control.check_open`).
+        """
+        open_envs = [e for e in self.envs if e not in self._train_ids()]
+        world = check_open(
+            request.env,
+            request.track,
+            request.overrides,
+            base=self.settings.world,
+            tracks=self.allowed_tracks,
+            open_envs=open_envs,
+        )
+        phase = Phase(request.track, world, None, dict(request.overrides))
+        runner = EnvRunner(request.env, [phase], request.seed, stream="eval")
+        return runner, runner.start()
 
     # -- crash recovery ---------------------------------------------------------------------
     def _start_training(self) -> None:

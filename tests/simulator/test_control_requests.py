@@ -1,0 +1,156 @@
+"""Control requests from the network: checked in full and done before the reply, refused with a
+reason otherwise, and never fatal (an open used to be acknowledged before its track loaded)."""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from protocol.codec import decode, encode
+from protocol.keys import Keys, is_eval_env_id
+from protocol.messages import EnvControl, EnvControlReply, Frame, RunDone
+from services.simulator.control import MAX_EVAL_ENVS, Refused, check_open
+from services.simulator.node import SimulatorNode
+from services.simulator.settings import resolve
+from services.simulator.world import named_world
+
+BASE = named_world("default")
+TRACKS = {"straight", "zero", "slalom"}
+
+
+def test_a_known_track_and_bounded_overrides_give_the_world() -> None:
+    world = check_open("eval-r0-c1", "zero", {"scene": "inverted", "motor_gains": [1, 0.5]},
+                       base=BASE, tracks=TRACKS, open_envs=[])  # fmt: skip
+    assert world.scene == "inverted" and world.motor_gains == (1.0, 0.5)
+
+
+@pytest.mark.parametrize(
+    ("env", "track", "overrides", "says"),
+    [
+        ("eval-0", "nowhere", {}, "unknown track"),
+        ("eval-0", "/etc/passwd", {}, "unknown track"),
+        ("eval-0", "services/simulator/tracks/zero.json", {}, "unknown track"),
+        ("eval-0", "zero", {"gravity": 3}, "unknown world override"),
+        ("eval-0", "zero", {"substeps": 10**9}, "at most 100"),
+        ("eval-0", "zero", {"latency_steps": 10**6}, "at most 20"),
+        ("eval-0", "zero", {"motor_gains": [1, 1e300]}, "at most 10"),
+        ("eval-0", "zero", {"scene": "disco"}, "unknown scene"),
+        ("eval-0", "zero", {"wheel_noise": -1}, "must be >= 0"),
+        ("train", "zero", {}, "the training env is mine"),
+        ("train-1", "zero", {}, "the training env is mine"),
+        ("robot", "zero", {}, "starts with 'eval-'"),
+    ],
+)
+def test_a_bad_open_is_refused_with_the_reason(
+    env: str, track: str, overrides: dict[str, Any], says: str
+) -> None:
+    with pytest.raises(Refused, match=says):
+        check_open(env, track, overrides, base=BASE, tracks=TRACKS, open_envs=[])
+
+
+def test_envs_open_at_once_are_bounded_but_a_reopen_replaces() -> None:
+    full = [f"eval-{i}" for i in range(MAX_EVAL_ENVS)]
+    with pytest.raises(Refused, match="envs open already"):
+        check_open("eval-new", "zero", {}, base=BASE, tracks=TRACKS, open_envs=full)
+    check_open("eval-3", "zero", {}, base=BASE, tracks=TRACKS, open_envs=full)
+
+
+def test_eval_env_ids() -> None:
+    assert is_eval_env_id("eval-r1-c0") and is_eval_env_id("eval-v12")
+    assert not any(map(is_eval_env_id, ["eval-", "train", "eval-a/b", "x-eval-1", 3]))
+
+
+class FakePublisher:
+    def __init__(self, log: list[tuple[str, bytes]], key: str) -> None:
+        self.log, self.key = log, key
+
+    def put(self, payload: bytes) -> None:
+        self.log.append((self.key, payload))
+
+
+class FakeSession:
+    def __init__(self) -> None:
+        self.sent: list[tuple[str, bytes]] = []
+
+    def declare_publisher(self, key: str, **_: Any) -> FakePublisher:
+        return FakePublisher(self.sent, key)
+
+
+class FakeQuery:
+    def __init__(self, request: EnvControl | bytes) -> None:
+        raw = request if isinstance(request, bytes) else encode(request)
+        self.payload = type("P", (), {"to_bytes": lambda _self: raw})()
+        self.replies: list[EnvControlReply] = []
+
+    def reply(self, key: str, payload: bytes) -> None:
+        self.replies.append(decode(payload, EnvControlReply))
+
+    def drop(self) -> None:
+        pass
+
+
+def make_node(tmp_path: Path | None = None) -> tuple[SimulatorNode, FakeSession]:
+    session = FakeSession()
+    settings = resolve({"experiment": {"train_steps": 5, "seed": 1}})
+    node = SimulatorNode(session, Keys("ctl"), settings, tmp_path,  # type: ignore[arg-type]
+                         logging.getLogger("test"))  # fmt: skip
+    return node, session
+
+
+def ask(node: SimulatorNode, request: EnvControl | bytes) -> EnvControlReply:
+    query = FakeQuery(request)
+    node._on_control(query)  # type: ignore[arg-type]
+    assert len(query.replies) == 1
+    return query.replies[0]
+
+
+def op(kind: str, env: str, track: str = "zero", **kw: Any) -> EnvControl:
+    return EnvControl(op=kind, env=env, track=track, overrides=kw.pop("overrides", {}),
+                      seed=kw.pop("seed", 3), from_seq=kw.pop("from_seq", 0))  # fmt: skip
+
+
+def test_refusals_are_counted_and_the_service_goes_on() -> None:
+    node, session = make_node()
+    for request in (op("open", "eval-0", "no-such-track"), op("open", "eval-0", "../../x.json"),
+                    op("open", "eval-0", overrides={"substeps": 10**8}),
+                    op("close", "eval-9"), op("replay", "train"), op("open", "train")):  # fmt: skip
+        reply = ask(node, request)
+        assert not reply.ok and reply.error, request
+    assert not ask(node, b"not a request").ok
+    assert node.rejects.as_dict()["control_refused"] == 6
+    assert "eval-0" not in node.envs and session.sent == []
+    # and a good request afterwards is served
+    reply = ask(node, op("open", "eval-0"))
+    assert reply.ok, reply
+    frames = [decode(p, Frame) for key, p in session.sent if key.endswith("/frame")]
+    assert [f.seq for f in frames] == [0] and frames[0].first
+
+
+def test_an_open_replies_only_once_its_env_has_started(monkeypatch: pytest.MonkeyPatch) -> None:
+    node, session = make_node()
+
+    def broken(*_: Any, **__: Any) -> None:
+        raise RuntimeError("track file vanished")
+
+    monkeypatch.setattr("services.simulator.runner.Simulation", broken)
+    reply = ask(node, op("open", "eval-0"))
+    assert not reply.ok and "RuntimeError" in reply.error
+    assert "eval-0" not in node.envs and session.sent == []
+
+
+def test_run_done_is_believed_only_after_the_schedule() -> None:
+    node, _ = make_node()
+    done = encode(RunDone(ok=True, reason="complete", results_path=""))
+    node._on_done(done)
+    assert not node.done and node.rejects.as_dict() == {"premature_done": 1}
+    node._start_training()
+    runner = node.envs["train"]
+    node._on_done(done)
+    assert not node.done
+    while not runner.done:
+        node._step(runner, 1)
+    node._on_done(done)
+    assert node.done
