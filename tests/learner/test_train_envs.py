@@ -60,7 +60,10 @@ class FakeSims:
     def run(self, resend_every: int = 0) -> None:
         delivered = 0
         while self.inflight:
-            env, frame = self.inflight.pop(int(self.rng.integers(len(self.inflight))))
+            # Envs in any order, each env's frames in order: one publisher each delivers so.
+            env = self.inflight[int(self.rng.integers(len(self.inflight)))][0]
+            first = next(j for j, (e, _) in enumerate(self.inflight) if e == env)
+            env, frame = self.inflight.pop(first)
             self.node._on_frame_message((env, encode(frame)))
             delivered += 1
             if resend_every and delivered % resend_every == 0:
