@@ -50,6 +50,9 @@ class EvalJob:
     action_trace: list[int] = field(default_factory=list)
     trace_limit: int = 1000
     last_seq: int = -1
+    ahead: int = 0
+    """Frames dropped because their seq was past the next one (an env's frames come in order
+    from 0, and an evaluation env is never replayed: such a frame is forged)."""
     last_action: int | None = None
     done: bool = False
 
@@ -63,6 +66,9 @@ class EvalJob:
         if frame.seq == self.last_seq:
             # The simulator re-sent the frame: our command was lost; send the same one again.
             return self.last_action
+        if frame.seq > self.last_seq + 1:
+            self.ahead += 1
+            return None
         self.last_seq = frame.seq
         self.last_action = None
         self.stats.add(frame)

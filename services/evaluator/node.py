@@ -112,6 +112,7 @@ class EvaluatorNode:
         self.train_steps = 0
         self.eval_steps_done = 0
         self.eval_wall_s = 0.0
+        self.eval_frames_ahead = 0
         self.job_t0 = 0.0
         self.cmd_pubs: dict[str, Any] = {}
 
@@ -404,6 +405,7 @@ class EvaluatorNode:
         self.cmd_pubs.pop(job.env, None)
         self.eval_wall_s += time.perf_counter() - self.job_t0
         self.eval_steps_done += job.stats.steps
+        self.eval_frames_ahead += job.ahead
         s = job.stats.as_dict()
         if cell.row < 0:
             self.curve.append(
@@ -633,6 +635,7 @@ class EvaluatorNode:
             eval_steps=self.eval_steps_done,
             eval_wall_s=self.eval_wall_s,
             **self.train_order.stats(),
+            eval_frames_ahead=self.eval_frames_ahead,
         )
 
 

@@ -79,6 +79,15 @@ def test_eval_job_answers_a_resent_frame_again_and_counts_it_once() -> None:
     assert policy.resets == 1
 
 
+def test_eval_job_never_acts_on_a_frame_past_the_next() -> None:
+    job = EvalJob("x", 0, 1, {"track": "straight"}, steps=3, env="eval-0", policy=CountingPolicy(),
+                  make_obs=lambda img, d: (img, d))  # fmt: skip
+    assert job.on_frame(frame(0, first=True)) == 2
+    assert job.on_frame(frame(40, -1.0, term=True)) is None  # forged: the next is 1
+    assert job.ahead == 1 and job.stats.steps == 0
+    assert job.on_frame(frame(1, 0.5)) == 2 and job.stats.steps == 1
+
+
 def test_results_overall_is_the_sum_of_subtasks() -> None:
     subs = []
     for i, r in enumerate((1.0, -2.0, 0.5)):
