@@ -380,7 +380,10 @@ class SimulatorNode:
                 self.rejects.reject(key, "control_refused")
                 self.log.warning("refused %s of env %s: %s", request.op, request.env,
                                  reply.error)  # fmt: skip
-        query.reply(key, encode(reply))
+        try:
+            query.reply(key, encode(reply))
+        except zenoh.ZError as exc:  # the asker gave up waiting: what it asked is done anyway
+            self.log.warning("control reply not sent: %s", exc)
         query.drop()
         if replay:
             self.log.info("replaying %d messages of %s from seq %d", len(replay), TRAIN,

@@ -252,5 +252,7 @@ def test_two_simulator_shards_serve_their_envs_to_a_driver(tmp_path: Path) -> No
              for n in ("simulator", "simulator-1")}  # fmt: skip
     assert stats["simulator"]["train_envs"] == ["train", "train-2"]
     assert stats["simulator-1"]["train_envs"] == ["train-1"]
-    assert all(s["rejected"] == {} for s in stats.values()), stats
+    # the one refusal: the replay asked above, counted as every refused control request is
+    assert stats["simulator"]["rejected"] == {"control_refused": 1}, stats
+    assert stats["simulator-1"]["rejected"] == {}, stats
     assert not (run_dir / "state").exists()  # no checkpoints, no action log
