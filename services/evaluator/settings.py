@@ -15,6 +15,7 @@ from services.common.config_file import (
     seed_of,
     train_envs,
 )
+from services.common.schedule_facts import ScheduleFacts, schedule_facts
 
 
 @dataclass(frozen=True)
@@ -39,6 +40,9 @@ class EvaluatorSettings:
     """Training envs the learner acts in (``[experiment].train_envs``). The history metrics and
     episodes come from the first (``train``); the others run the same schedule in step with it
     and count in the timing's ``env_steps_per_s``."""
+    schedule: ScheduleFacts | None = None
+    """The training schedule, resolved as the simulator resolves it: sub-task events, policy
+    announcements and snapshots that contradict it are refused. None: not known, believed."""
 
 
 def resolve(doc: dict[str, Any]) -> EvaluatorSettings:
@@ -61,4 +65,6 @@ def resolve(doc: dict[str, Any]) -> EvaluatorSettings:
     if not isinstance(matrix, bool):
         raise ConfigError(f"[evaluator].matrix: must be true or false, got {matrix!r}")
     curve = integer(ev.get("curve_steps", 1000), "[evaluator].curve_steps", 0, MAX_STEPS)
-    return EvaluatorSettings(preset, seed, steps, matrix, curve, record, train_envs(doc))
+    return EvaluatorSettings(
+        preset, seed, steps, matrix, curve, record, train_envs(doc), schedule_facts(doc)
+    )
