@@ -45,6 +45,7 @@ from services.common.config_file import (
     section,
 )
 from services.common.runtime import atomic_write_json
+from services.common.statefile import EVALUATOR_FILE, LEARNER_FILE, StateFileError
 from trackshift.experiment import Experiment, resolve_experiment
 
 SERVICES = ("simulator", "learner", "evaluator")
@@ -261,7 +262,7 @@ def resume_note(run_dir: Path, exp: Experiment) -> str:
     _, _, step, seq = ckpt.stem.split("-")
     logged = sum(1 for s, _ in ActionLog.read(run_dir / "state" / ACTION_LOG) if s >= int(seq))
     where = int(step) + logged
-    files = (("learner", "checkpoints/learner.pt"), ("evaluator", "state/evaluator.pkl"))
+    files = (("learner", LEARNER_FILE), ("evaluator", EVALUATOR_FILE))
     others = [name for name, path in files if (run_dir / path).is_file()]
     them = f"; the {' and the '.join(others)} from their own checkpoints" if others else ""
     return (
@@ -439,7 +440,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             if resumed:
                 # Always shown, --quiet or not: the run goes on from its checkpoints.
                 print(resume_note(run_dir, exp), file=sys.stderr, flush=True)
-    except ConfigError as exc:
+    except (ConfigError, StateFileError) as exc:
         print(f"trackshift up: {exc}", file=sys.stderr)
         return 2
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -532,7 +533,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     if failed or not results_path.exists():
         if not failed:
             print(f"trackshift up: no results written in {run_dir}", file=sys.stderr)
-        return 1
+        # A service that refused its config or its state file: the run cannot go on as it is.
+        refused = any(s.proc.returncode == 2 for s in services if s.name in failed and s.proc)
+        return 2 if refused else 1
     from services.evaluator.results import results_table
 
     print(results_table(json.loads(results_path.read_text())))

@@ -154,7 +154,8 @@ def run_service(
 
     Flags, logging, the experiment document resolved (a bad file, option or endpoint exits 2
     before any Zenoh session opens), SIGINT/SIGTERM turned into a clean stop, one Zenoh session
-    in a ``with`` block (an unclosed one hangs the process at exit), and the node run in it.
+    in a ``with`` block (an unclosed one hangs the process at exit), and the node run in it; a
+    state file the node refuses to resume from exits 2 too.
 
     :param name: the service's name (``simulator``, ``learner``, ``evaluator``).
     :param description: the ``--help`` text.
@@ -195,5 +196,13 @@ def run_service(
         # waiting for peers that have exited would hang.
         log.info("the run in %s is complete (results.json exists): nothing to do", run_dir)
         return 0
-    with open_session(config) as session:
-        return make_node(session, keys, settings, run_dir, log, every).run(stop)
+    from services.common.statefile import StateFileError
+
+    try:
+        with open_session(config) as session:
+            return make_node(session, keys, settings, run_dir, log, every).run(stop)
+    except StateFileError as exc:
+        # A state file that cannot be resumed from fails the same way at every restart: one
+        # line and the exit code `up` does not retry.
+        print(f"trackshift {name}: {exc}", file=sys.stderr, flush=True)
+        return 2

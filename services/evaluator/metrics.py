@@ -11,9 +11,11 @@ Pure logic: the node feeds decoded frames, de-duplicated by ``seq``.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 from protocol.actions import N_ACTIONS
 from protocol.messages import Frame
+from services.common.statefile import expect, expect_dict
 
 
 @dataclass
@@ -27,6 +29,26 @@ class EpisodeRecord:
     episode_return: float
     end: str
     """``terminated`` (line lost), ``truncated`` (end of track or of the phase) or ``open``."""
+
+    def to_data(self) -> list[Any]:
+        """As plain data (a list: a long run holds many)."""
+        return [self.subtask, self.episode, self.start_step, self.length, self.episode_return,
+                self.end]  # fmt: skip
+
+    @classmethod
+    def from_data(cls, data: Any) -> EpisodeRecord:
+        """Inverse of :meth:`to_data`.
+
+        :raises ValueError: malformed data.
+        """
+        expect(data, list, "episode")
+        if len(data) != 6:
+            raise ValueError(f"episode: expected 6 fields, got {len(data)}")
+        kinds = (int, int, int, int, float, str)
+        subtask, episode, start, length, ret, end = (
+            expect(v, k, "episode") for v, k in zip(data, kinds, strict=True)
+        )
+        return cls(subtask, episode, start, length, ret, end)
 
 
 @dataclass
@@ -47,6 +69,25 @@ class PhaseStats:
         self.steps += 1
         if frame.terminated:
             self.terminations += 1
+
+    def to_data(self) -> dict[str, Any]:
+        """The sums as plain data."""
+        return {"sum_reward": self.sum_reward, "steps": self.steps, "episodes": self.episodes,
+                "terminations": self.terminations}  # fmt: skip
+
+    @classmethod
+    def from_data(cls, data: Any) -> PhaseStats:
+        """Inverse of :meth:`to_data`.
+
+        :raises ValueError: malformed data.
+        """
+        d = expect_dict(data, ("sum_reward", "steps", "episodes", "terminations"), "stats")
+        return cls(
+            expect(d["sum_reward"], float, "stats.sum_reward"),
+            expect(d["steps"], int, "stats.steps"),
+            expect(d["episodes"], int, "stats.episodes"),
+            expect(d["terminations"], int, "stats.terminations"),
+        )
 
     def as_dict(self) -> dict[str, float | int]:
         return {
@@ -81,6 +122,22 @@ class EpisodeTracker:
         if frame.truncated:
             return self._close("truncated")
         return None
+
+    def to_data(self) -> dict[str, Any]:
+        """The episodes so far and the open one, as plain data."""
+        current = None if self._current is None else self._current.to_data()
+        return {"episodes": [e.to_data() for e in self.episodes], "current": current}
+
+    @classmethod
+    def from_data(cls, data: Any) -> EpisodeTracker:
+        """Inverse of :meth:`to_data`.
+
+        :raises ValueError: malformed data.
+        """
+        d = expect_dict(data, ("episodes", "current"), "episodes")
+        episodes = [EpisodeRecord.from_data(e) for e in expect(d["episodes"], list, "episodes")]
+        current = None if d["current"] is None else EpisodeRecord.from_data(d["current"])
+        return cls(episodes, current)
 
     def _close(self, end: str) -> EpisodeRecord:
         assert self._current is not None

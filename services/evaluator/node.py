@@ -7,12 +7,11 @@ push into one queue; the main loop does everything else, so nothing blocks insid
 from __future__ import annotations
 
 import logging
-import pickle
 import queue
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import zenoh
 
@@ -33,6 +32,7 @@ from protocol.messages import (
     SubtaskEvent,
 )
 from protocol.session import publisher
+from services.common import statefile
 from services.common.config_file import CHECKPOINT_EVERY
 from services.common.ordering import InOrder
 from services.common.runtime import (
@@ -407,34 +407,44 @@ class EvaluatorNode:
         return RunRecorder(folder / f"evaluator-{n}.rrd", self.keys.run_id)
 
     # -- crash recovery ---------------------------------------------------------------------
-    STATE_FIELDS = ("subtasks", "schedule_count", "schedule_done", "train_last_seq",
-                    "train_episodes", "plan", "curve", "train_steps", "eval_steps_done",
-                    "eval_wall_s")  # fmt: skip
+    def _fingerprint(self) -> dict[str, str]:
+        """What a state file must have been written for: this run and this preset."""
+        return {"run_id": self.keys.run_id, "preset": self.settings.preset}
 
     def _checkpoint(self) -> None:
         if self.run_dir is None:
             return
-        state = {name: getattr(self, name) for name in self.STATE_FIELDS}
-        state["format"] = 1
-        state["train_wall_s"] = self._train_wall_s()
-        state["untimed_train_steps"] = self.untimed_train_steps
-        atomic_write_bytes(self.run_dir / "state" / "evaluator.pkl", pickle.dumps(state))
+        state = {
+            "run": self._fingerprint(),
+            "subtasks": {i: sub.to_data() for i, sub in self.subtasks.items()},
+            "schedule_count": self.schedule_count,
+            "schedule_done": self.schedule_done,
+            "train_last_seq": self.train_last_seq,
+            "train_episodes": self.train_episodes.to_data(),
+            "plan": self.plan.to_data(),
+            "curve": self.curve,
+            "train_steps": self.train_steps,
+            "eval_steps_done": self.eval_steps_done,
+            "eval_wall_s": self.eval_wall_s,
+            "train_wall_s": self._train_wall_s(),
+            "untimed_train_steps": self.untimed_train_steps,
+        }
+        statefile.save(self.run_dir / statefile.EVALUATOR_FILE, "evaluator", state)
 
     def _resume(self) -> bool:
+        """Load the state file, if this run has one.
+
+        :raises StateFileError: it is unreadable, pickled, or not this run's.
+        """
         if self.run_dir is None:
             return False
-        path = self.run_dir / "state" / "evaluator.pkl"
+        legacy = self.run_dir / statefile.LEGACY_FILES["evaluator"]
+        if legacy.exists():
+            statefile.refuse_legacy(legacy)
+        path = self.run_dir / statefile.EVALUATOR_FILE
         if not path.exists():
             return False
-        # Our own file in our own run directory: pickle is trusted here.
-        state = pickle.loads(path.read_bytes())
-        for name in self.STATE_FIELDS:
-            setattr(self, name, state[name])
-        if "train_wall_s" in state:
-            self.train_wall_prior_s = state["train_wall_s"]
-            self.untimed_train_steps = state["untimed_train_steps"]
-        else:  # written before the wall time was kept: time this invocation's steps only
-            self.untimed_train_steps = self.train_steps
+        self._restore(statefile.load(path, "evaluator"), statefile.label_of(path))
         self.plan.restored()
         self.train_order.next_seq = self.train_last_seq + 1
         self.log.info(
@@ -443,6 +453,41 @@ class EvaluatorNode:
             len(self.plan.done),
         )
         return True
+
+    def _restore(self, state: Any, label: str) -> None:
+        """Take the evaluator's state from a state file's tree.
+
+        :raises StateFileError: it is malformed or was written for another run.
+        """
+        expect, names = statefile.expect, (*self._STATE_TYPES, "run", "subtasks")
+        try:
+            d = statefile.expect_dict(state, names, "state")
+            values = {n: expect(d[n], k, n) for n, k in self._STATE_TYPES.items()}
+            subtasks = {
+                expect(i, int, "subtasks key"): SubtaskResult.from_data(sub)
+                for i, sub in expect(d["subtasks"], dict, "subtasks").items()
+            }
+            episodes = EpisodeTracker.from_data(d["train_episodes"])
+            plan = EvalPlan.from_data(d["plan"])
+            for point in values["curve"]:
+                expect(point, dict, "curve[]")
+        except ValueError as exc:
+            raise statefile.refuse(label, f"not an evaluator state ({exc})") from None
+        if d["run"] != self._fingerprint():
+            raise statefile.refuse(label, f"written for another run ({d['run']}, this is "
+                                          f"{self._fingerprint()})")  # fmt: skip
+        self.train_wall_prior_s = values.pop("train_wall_s")
+        for name, value in values.items():
+            setattr(self, name, value)
+        self.subtasks, self.train_episodes, self.plan = subtasks, episodes, plan
+
+    _STATE_TYPES: ClassVar[dict[str, type | tuple[type, ...]]] = {
+        "schedule_count": (int, type(None)), "schedule_done": bool, "train_last_seq": int,
+        "train_episodes": dict, "plan": dict, "curve": list, "train_steps": int,
+        "eval_steps_done": int, "eval_wall_s": float, "train_wall_s": float,
+        "untimed_train_steps": int,
+    }  # fmt: skip
+    """The fields of the state file besides the run and the sub-tasks, with their types."""
 
     def _request_replay(self) -> None:
         """Training frames are missing before the ones held: ask for the simulator's journal

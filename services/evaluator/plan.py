@@ -11,6 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
+from services.common.statefile import expect, expect_dict
 from services.evaluator.metrics import PhaseStats
 
 
@@ -29,6 +30,20 @@ class Cell:
     at_step: int = 0
     """Training step of the snapshot (learning curves)."""
 
+    def to_data(self) -> list[int]:
+        return [self.row, self.version, self.column, self.steps, self.at_step]
+
+    @classmethod
+    def from_data(cls, data: Any) -> Cell:
+        """Inverse of :meth:`to_data`.
+
+        :raises ValueError: malformed data.
+        """
+        expect(data, list, "cell")
+        if len(data) != 5:
+            raise ValueError(f"cell: expected 5 fields, got {len(data)}")
+        return cls(*(expect(v, int, "cell") for v in data))
+
 
 @dataclass
 class CellResult:
@@ -38,6 +53,27 @@ class CellResult:
     steps: int
     stats: PhaseStats
     action_counts: list[int]
+
+    def to_data(self) -> dict[str, Any]:
+        return {"version": self.version, "steps": self.steps, "stats": self.stats.to_data(),
+                "action_counts": self.action_counts}  # fmt: skip
+
+    @classmethod
+    def from_data(cls, data: Any) -> CellResult:
+        """Inverse of :meth:`to_data`.
+
+        :raises ValueError: malformed data.
+        """
+        d = expect_dict(data, ("version", "steps", "stats", "action_counts"), "result")
+        counts = expect(d["action_counts"], list, "result.action_counts")
+        for c in counts:
+            expect(c, int, "result.action_counts[]")
+        return cls(
+            expect(d["version"], int, "result.version"),
+            expect(d["steps"], int, "result.steps"),
+            PhaseStats.from_data(d["stats"]),
+            counts,
+        )
 
 
 @dataclass
@@ -59,6 +95,51 @@ class EvalPlan:
     started: set[tuple[int, int]] = field(default_factory=set)
     done: dict[tuple[int, int], CellResult] = field(default_factory=dict)
     curve: list[Cell] = field(default_factory=list)
+
+    def to_data(self) -> dict[str, Any]:
+        """The plan as plain data (int-keyed dicts and (row, column) pairs kept as such)."""
+        return {
+            "eval_steps": self.eval_steps,
+            "matrix": self.matrix,
+            "curve_steps": self.curve_steps,
+            "rows": dict(self.rows),
+            "settings": dict(self.settings),
+            "started": sorted(self.started),
+            "done": [[key, result.to_data()] for key, result in self.done.items()],
+            "curve": [cell.to_data() for cell in self.curve],
+        }
+
+    @classmethod
+    def from_data(cls, data: Any) -> EvalPlan:
+        """Inverse of :meth:`to_data`.
+
+        :raises ValueError: malformed data.
+        """
+        names = ("eval_steps", "matrix", "curve_steps", "rows", "settings", "started", "done",
+                 "curve")  # fmt: skip
+        d = expect_dict(data, names, "plan")
+        rows = expect(d["rows"], dict, "plan.rows")
+        for r, v in rows.items():
+            expect(r, int, "plan.rows key")
+            expect(v, int, "plan.rows[]")
+        settings = expect(d["settings"], dict, "plan.settings")
+        for c, setting in settings.items():
+            expect(c, int, "plan.settings key")
+            expect_dict(setting, ("track", "overrides"), "plan.settings[]")
+        done: dict[tuple[int, int], CellResult] = {}
+        for pair in expect(d["done"], list, "plan.done"):
+            key, result = expect(pair, list, "plan.done[]")
+            done[_row_column(key)] = CellResult.from_data(result)
+        return cls(
+            eval_steps=expect(d["eval_steps"], int, "plan.eval_steps"),
+            matrix=expect(d["matrix"], bool, "plan.matrix"),
+            curve_steps=expect(d["curve_steps"], int, "plan.curve_steps"),
+            rows=rows,
+            settings=settings,
+            started={_row_column(k) for k in expect(d["started"], list, "plan.started")},
+            done=done,
+            curve=[Cell.from_data(c) for c in expect(d["curve"], list, "plan.curve")],
+        )
 
     def add_policy(self, row: int, version: int) -> None:
         self.rows.setdefault(row, version)
@@ -116,3 +197,10 @@ class EvalPlan:
             for col in range(n_subtasks)
             if self.wanted(row, col)
         )
+
+
+def _row_column(value: Any) -> tuple[int, int]:
+    expect(value, tuple, "plan cell")
+    if len(value) != 2:
+        raise ValueError(f"plan cell: expected (row, column), got {len(value)} values")
+    return expect(value[0], int, "plan cell"), expect(value[1], int, "plan cell")

@@ -13,6 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
+from services.common.statefile import expect, expect_dict
 from services.evaluator.metrics import PhaseStats
 from services.evaluator.transfer import transfer_metrics
 
@@ -32,6 +33,45 @@ class SubtaskResult:
     eval_steps: int = 0
     policy_version: int | None = None
     action_counts: list[int] | None = None
+
+    def to_data(self) -> dict[str, Any]:
+        """As plain data (the overrides are already: they come from sub-task events)."""
+        return {
+            "index": self.index,
+            "track": self.track,
+            "train_steps": self.train_steps,
+            "overrides": self.overrides,
+            "history": self.history.to_data(),
+            "last_policy": None if self.last_policy is None else self.last_policy.to_data(),
+            "eval_steps": self.eval_steps,
+            "policy_version": self.policy_version,
+            "action_counts": self.action_counts,
+        }
+
+    @classmethod
+    def from_data(cls, data: Any) -> SubtaskResult:
+        """Inverse of :meth:`to_data`.
+
+        :raises ValueError: malformed data.
+        """
+        names = ("index", "track", "train_steps", "overrides", "history", "last_policy",
+                 "eval_steps", "policy_version", "action_counts")  # fmt: skip
+        d = expect_dict(data, names, "subtask")
+        counts = expect(d["action_counts"], (list, type(None)), "subtask.action_counts")
+        for c in counts or []:
+            expect(c, int, "subtask.action_counts[]")
+        last = d["last_policy"]
+        return cls(
+            index=expect(d["index"], int, "subtask.index"),
+            track=expect(d["track"], str, "subtask.track"),
+            train_steps=expect(d["train_steps"], int, "subtask.train_steps"),
+            overrides=expect(d["overrides"], dict, "subtask.overrides"),
+            history=PhaseStats.from_data(d["history"]),
+            last_policy=None if last is None else PhaseStats.from_data(last),
+            eval_steps=expect(d["eval_steps"], int, "subtask.eval_steps"),
+            policy_version=expect(d["policy_version"], (int, type(None)), "subtask.policy_version"),
+            action_counts=counts,
+        )
 
 
 def _overall(parts: list[PhaseStats]) -> dict[str, float | int]:

@@ -10,7 +10,6 @@ clock a held one when our command came too late), else the one we commanded.
 
 from __future__ import annotations
 
-import io
 import logging
 import queue
 import time
@@ -35,6 +34,7 @@ from protocol.messages import (
     RunDone,
 )
 from protocol.session import publisher
+from services.common import statefile
 from services.common.config_file import CHECKPOINT_EVERY
 from services.common.ordering import InOrder
 from services.common.runtime import (
@@ -313,49 +313,39 @@ class LearnerNode:
         else:
             query.reply(self.keys.snapshot(version), payload)
 
+    _NODE_FIELDS: tuple[tuple[str, type | tuple[type, ...]], ...] = (
+        ("step", int), ("updates", int), ("version", int), ("subtask", int), ("last_seq", int),
+        ("last_command", (bytes, type(None))), ("prev_action", (int, type(None))),
+        ("held_actions", int), ("episode_return", float), ("last_loss", (float, type(None))),
+    )  # fmt: skip
+    """The node's own counters in a checkpoint, with the types a resume accepts."""
+
+    def _fingerprint(self) -> dict[str, str]:
+        """What a checkpoint must have been made for: this run and this preset."""
+        return {"run_id": self.keys.run_id, "preset": self.settings.preset}
+
     def _checkpoint(self) -> None:
         if self.run_dir is None:
             return
-        import torch  # only here: the Q-table path need not pay for it at start-up
-
-        buf = io.BytesIO()
-        torch.save(
-            {
-                "format": 1,
-                "agent": self.agent.state_dict(),
-                "step": self.step,
-                "updates": self.updates,
-                "version": self.version,
-                "subtask": self.subtask,
-                "last_seq": self.last_seq,
-                "last_command": self.last_command,
-                "prev_action": self.prev_action,
-                "held_actions": self.held_actions,
-                "episode_return": self.episode_return,
-                "recent_returns": list(self.recent_returns),
-                "last_loss": self.last_loss,
-            },
-            buf,
-        )
-        atomic_write_bytes(self.run_dir / "checkpoints" / "learner.pt", buf.getvalue())
+        node = {name: getattr(self, name) for name, _ in self._NODE_FIELDS}
+        node["recent_returns"] = list(self.recent_returns)
+        state = {"run": self._fingerprint(), "node": node, "agent": self.agent.state_dict()}
+        statefile.save(self.run_dir / statefile.LEARNER_FILE, "learner", state)
 
     def _resume(self) -> bool:
-        """Load the last checkpoint and the stored snapshots, if this run has them."""
+        """Load the last checkpoint and the stored snapshots, if this run has them.
+
+        :raises StateFileError: the checkpoint is unreadable, pickled, or not this run's.
+        """
         if self.run_dir is None:
             return False
-        path = self.run_dir / "checkpoints" / "learner.pt"
+        legacy = self.run_dir / statefile.LEGACY_FILES["learner"]
+        if legacy.exists():
+            statefile.refuse_legacy(legacy)
+        path = self.run_dir / statefile.LEARNER_FILE
         if not path.exists():
             return False
-        import torch
-
-        # Our own file in our own run directory (not network input), so full unpickling is fine.
-        state = torch.load(io.BytesIO(path.read_bytes()), weights_only=False)
-        self.agent.load_state_dict(state["agent"])
-        for name in ("step", "updates", "version", "subtask", "last_seq", "last_command",
-                     "prev_action", "episode_return", "last_loss"):  # fmt: skip
-            setattr(self, name, state[name])
-        self.recent_returns.extend(state["recent_returns"])
-        self.held_actions = state.get("held_actions", 0)  # absent from older checkpoints
+        self._restore(statefile.load(path, "learner"), statefile.label_of(path))
         self.order.next_seq = self.last_seq + 1
         for snap in sorted((self.run_dir / "snapshots").glob("v*.snap")):
             payload = snap.read_bytes()
@@ -370,6 +360,33 @@ class LearnerNode:
             self.version,
         )
         return True
+
+    def _restore(self, state: Any, label: str) -> None:
+        """Take the node's counters and the agent's state from a checkpoint's tree.
+
+        :raises StateFileError: it is malformed or was made for another run, preset, algorithm
+            or network.
+        """
+        try:
+            statefile.expect_dict(state, ("run", "node", "agent"), "checkpoint")
+            node = statefile.expect_dict(state["node"], ("recent_returns",), "node")
+            values = {n: statefile.expect(node.get(n), k, n) for n, k in self._NODE_FIELDS}
+            returns = statefile.expect(node["recent_returns"], list, "node.recent_returns")
+            for r in returns:
+                statefile.expect(r, float, "node.recent_returns[]")
+        except ValueError as exc:
+            raise statefile.refuse(label, f"not a learner checkpoint ({exc})") from None
+        if state["run"] != self._fingerprint():
+            raise statefile.refuse(label, f"made for another run ({state['run']}, this is "
+                                          f"{self._fingerprint()})")  # fmt: skip
+        try:
+            self.agent.load_state_dict(state["agent"])
+        except (KeyError, RuntimeError, ValueError, TypeError, IndexError) as exc:
+            raise statefile.refuse(label, f"does not match this learner ({exc!r})") from None
+        for name, value in values.items():
+            setattr(self, name, value)
+        self.recent_returns.clear()
+        self.recent_returns.extend(returns)
 
     def _request_replay(self) -> None:
         """Frames are missing before the ones held (we or the simulator restarted): ask the

@@ -20,6 +20,7 @@ from protocol.codec import encode, try_decode
 from protocol.keys import train_env_id
 from protocol.messages import Command, Frame
 from protocol.session import publisher
+from services.common import statefile
 from services.learner.node import LearnerNode
 from services.learner.policy import Observation
 from services.learner.rounds import Rounds
@@ -154,7 +155,7 @@ class VectorLearnerNode(LearnerNode):
         return None
 
     def _resume(self) -> bool:
-        if self.run_dir is not None and (self.run_dir / "checkpoints" / "learner.pt").exists():
+        if self.run_dir is not None and (self.run_dir / statefile.LEARNER_FILE).exists():
             self.log.warning("train_envs > 1 does not resume: ignoring the checkpoint, "
                              "learning from scratch")  # fmt: skip
         return False

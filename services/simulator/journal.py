@@ -17,7 +17,9 @@ import os
 import struct
 from pathlib import Path
 
-from services.simulator.checkpoint import load_runner
+from protocol.actions import N_ACTIONS
+from services.common import statefile
+from services.simulator.checkpoint import read_runner
 from services.simulator.runner import Message
 
 _RECORD = struct.Struct("<qB")  # frame seq answered, action index
@@ -44,24 +46,41 @@ class ActionLog:
 
     @staticmethod
     def read(path: Path) -> list[tuple[int, int]]:
-        """The records of a log; a torn last record (killed mid-write) is ignored."""
+        """The records of a log; a torn last record (killed mid-write) is ignored.
+
+        :raises StateFileError: a record that no simulator writes (a negative seq, an action
+            outside 0..8): the log is damaged, and nothing of it is applied.
+        """
         try:
             data = path.read_bytes()
         except FileNotFoundError:
             return []
         n = len(data) // _RECORD.size
-        return [_RECORD.unpack_from(data, i * _RECORD.size) for i in range(n)]
+        records = [_RECORD.unpack_from(data, i * _RECORD.size) for i in range(n)]
+        for i, (seq, action) in enumerate(records):
+            if seq < 0 or action >= N_ACTIONS:
+                problem = f"record {i} (seq {seq}, action {action}) is not a step of 0..8 actions"
+                raise statefile.refuse(statefile.label_of(path), problem)
+        return records
 
 
-CHECKPOINT_GLOB = "sim-train-*.ckpt"
+CHECKPOINT_GLOB = "sim-train-*.safetensors"
+LEGACY_GLOB = "sim-train-*.ckpt"
+"""The pickled checkpoints of older builds: refused, never read."""
 
 
 def checkpoint_name(step: int, seq: int) -> str:
     """File name of the training env's checkpoint at ``step`` whose pending frame is ``seq``."""
-    return f"sim-train-{step:09d}-{seq:09d}.ckpt"
+    return f"sim-train-{step:09d}-{seq:09d}.safetensors"
 
 
 def _checkpoints(state_dir: Path) -> list[tuple[int, Path]]:
+    """The training env's checkpoints by pending frame seq.
+
+    :raises StateFileError: the directory holds an older build's pickled checkpoint.
+    """
+    for legacy in sorted(state_dir.glob(LEGACY_GLOB)):
+        statefile.refuse_legacy(legacy)
     found = []
     for path in state_dir.glob(CHECKPOINT_GLOB):
         parts = path.stem.split("-")
@@ -83,12 +102,13 @@ def regenerate(state_dir: Path, from_seq: int, upto_seq: int) -> list[Message]:
     actions after it give back exactly the frames and sub-task events that were published, so a
     peer that restarts from an old checkpoint of its own can catch up however far behind it is.
 
-    :raises ValueError: no checkpoint reaches back to ``from_seq``.
+    :raises ValueError: no checkpoint reaches back to ``from_seq``; a `StateFileError` (one)
+        when the checkpoint or the log is damaged.
     """
     older = [path for seq, path in _checkpoints(state_dir) if seq <= from_seq]
     if not older:
         raise ValueError(f"no checkpoint of the train env reaches back to frame {from_seq}")
-    runner = load_runner(older[-1].read_bytes())
+    runner = read_runner(older[-1])
     out: list[Message] = []
     if runner.pending is not None and runner.pending.seq >= from_seq:
         out.append(runner.pending)

@@ -38,12 +38,13 @@ from protocol.errors import ProtocolError
 from protocol.keys import TRAIN_ENV, Keys, simulator_service, train_env_id
 from protocol.messages import Command, EnvControl, EnvControlReply, Frame, RunDone, SubtaskEvent
 from protocol.session import publisher
+from services.common import statefile
 from services.common.runtime import (
     atomic_write_bytes,
     run_service,
     write_service_stats,
 )
-from services.simulator.checkpoint import dump_runner, load_runner
+from services.simulator.checkpoint import dump_runner, read_runner
 from services.simulator.floor import floor_for
 from services.simulator.journal import (
     ACTION_LOG,
@@ -399,7 +400,8 @@ class SimulatorNode:
         recover = ckpt is not None and not self.settings.realtime
         if recover:
             assert ckpt is not None and self.state_dir is not None
-            runner = load_runner(ckpt.read_bytes())
+            runner = read_runner(ckpt)
+            self._check_schedule(runner, ckpt)
             self._add_env(runner)
             start_step = runner.step_count
             messages: list[Message] = []
@@ -430,6 +432,17 @@ class SimulatorNode:
             self.action_log = ActionLog(self.state_dir / ACTION_LOG)
             if not recover:
                 self._checkpoint(runner)
+
+    def _check_schedule(self, runner: EnvRunner, path: Path) -> None:
+        """Refuse a checkpoint of another schedule, seed or env than this run's.
+
+        :raises StateFileError: naming the file.
+        """
+        expected = self._train_runner()
+        mine = (expected.env_id, expected.seed, expected.stream, expected.phases)
+        if (runner.env_id, runner.seed, runner.stream, runner.phases) != mine:
+            raise statefile.refuse(statefile.label_of(path), "made for another schedule or seed "
+                                   "than this run's")  # fmt: skip
 
     def _step(self, runner: EnvRunner, action: int) -> None:
         """Apply a lockstep command: logged first, so a restart can re-apply it (one training

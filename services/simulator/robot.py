@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import math
 import weakref
-from typing import NoReturn
+from typing import Any, NoReturn
 
 import pymunk
 from pymunk._chipmunk import lib as _cp
@@ -77,8 +77,32 @@ class Robot:
 
     def __reduce_ex__(self, protocol: object) -> NoReturn:
         # A copy would share this space, body and shape, and whichever copy died first would
-        # detach them under the other. Checkpoints store the state instead (checkpoint.py).
-        raise TypeError("a Robot cannot be copied or pickled; checkpoint.py stores its state")
+        # detach them under the other. Checkpoints store the state instead (:meth:`state`).
+        raise TypeError("a Robot cannot be copied or pickled; Robot.state() gives its state")
+
+    def state(self) -> dict[str, Any]:
+        """The body's pose and velocities, as plain data (all a step reads of the space: the
+        body is alone in it, so nothing else carries over from one step to the next)."""
+        b = self.body
+        return {
+            "position": tuple(b.position),
+            "angle": b.angle,
+            "velocity": tuple(b.velocity),
+            "angular_velocity": b.angular_velocity,
+        }
+
+    def restore(self, state: dict[str, Any]) -> None:
+        """Put the body in a :meth:`state` (checked: finite floats).
+
+        :raises ValueError: malformed state.
+        """
+        x, y = _floats(state.get("position"), 2, "robot.position")
+        (angle,) = _floats((state.get("angle"),), 1, "robot.angle")
+        vx, vy = _floats(state.get("velocity"), 2, "robot.velocity")
+        (omega,) = _floats((state.get("angular_velocity"),), 1, "robot.angular_velocity")
+        self.place(x, y, angle)
+        self.body.velocity = (vx, vy)
+        self.body.angular_velocity = omega
 
     def place(self, x: float, y: float, theta: float) -> None:
         """Put the robot at a pose, at rest.
@@ -123,6 +147,13 @@ class Robot:
         """(x, y, theta) of the axle centre, metres and radians."""
         p = _cp.cpBodyGetPosition(self._body_ptr)
         return p.x, p.y, _cp.cpBodyGetAngle(self._body_ptr)
+
+
+def _floats(value: Any, n: int, where: str) -> tuple[float, ...]:
+    ok = isinstance(value, tuple | list) and len(value) == n
+    if not ok or not all(isinstance(v, float) and math.isfinite(v) for v in value):
+        raise ValueError(f"{where}: expected {n} finite floats, got {value!r}")
+    return tuple(value)
 
 
 def _detach(space: pymunk.Space, body: pymunk.Body, shape: pymunk.Shape) -> None:

@@ -7,14 +7,16 @@ only moves those messages over Zenoh, so the same runner serves lockstep and rea
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
+from protocol.codec import decode, encode
 from protocol.messages import Frame, SubtaskEvent
 from services.simulator.sim import Simulation, StepResult
-from services.simulator.world import WorldConfig
+from services.simulator.world import FIELDS, WorldConfig, apply_overrides
 
 
 @dataclass(frozen=True)
@@ -29,6 +31,32 @@ class Phase:
     """Actions to execute in this phase; None = until closed (evaluation envs)."""
     overrides: dict[str, Any] = field(default_factory=dict)
     """The sub-task's overrides as given, carried by sub-task events."""
+
+    def to_data(self) -> dict[str, Any]:
+        """As plain data."""
+        world = dataclasses.asdict(self.world)
+        return {"track": self.track, "world": world, "steps": self.steps,
+                "overrides": self.overrides}  # fmt: skip
+
+    @classmethod
+    def from_data(cls, data: Any) -> Phase:
+        """Inverse of :meth:`to_data`, every world field validated.
+
+        :raises ValueError: malformed data.
+        """
+        if not isinstance(data, dict):
+            raise ValueError("phase: expected a mapping")
+        track, world, steps, overrides = (data.get(k) for k in _PHASE_FIELDS)
+        if not isinstance(track, str) or not isinstance(overrides, dict):
+            raise ValueError("phase: expected a track name and a mapping of overrides")
+        if steps is not None and (isinstance(steps, bool) or not isinstance(steps, int)):
+            raise ValueError(f"phase.steps: expected an int or None, got {steps!r}")
+        if not isinstance(world, dict) or set(world) != set(FIELDS):
+            raise ValueError("phase.world: expected every world field")
+        return cls(track, apply_overrides(WorldConfig(), world), steps, overrides)
+
+
+_PHASE_FIELDS = ("track", "world", "steps", "overrides")
 
 
 def phase_seed(seed: int, stream: str, index: int) -> int:
@@ -82,6 +110,64 @@ class EnvRunner:
         self.done = False
         self.pending: Frame | None = None
         self._sim: Simulation | None = None
+
+    # -- checkpoints ------------------------------------------------------------------------
+    _COUNTERS = ("phase_index", "seq", "step_count", "phase_steps", "episode", "episode_step")
+
+    def to_data(self) -> dict[str, Any]:
+        """The runner as plain data: its phases, counters, pending frame (as the wire encodes
+        it) and its simulation's :meth:`~Simulation.state`."""
+        return {
+            "env_id": self.env_id,
+            "phases": [p.to_data() for p in self.phases],
+            "seed": self.seed,
+            "announce": self.announce,
+            "stream": self.stream,
+            **{name: getattr(self, name) for name in self._COUNTERS},
+            "done": self.done,
+            "pending": None if self.pending is None else encode(self.pending),
+            "sim": None if self._sim is None else self._sim.state(),
+        }
+
+    @classmethod
+    def from_data(cls, data: Any) -> EnvRunner:
+        """Inverse of :meth:`to_data`: the runner continues bit for bit. The simulation is
+        made again from its phase (track by name, world), then takes the stored state.
+
+        :raises ValueError: malformed data (``ProtocolError`` for the pending frame).
+        """
+        if not isinstance(data, dict):
+            raise ValueError("runner: expected a mapping")
+        env_id, seed, stream = data.get("env_id"), data.get("seed"), data.get("stream")
+        if not (isinstance(env_id, str) and isinstance(stream, str) and _is_int(seed)):
+            raise ValueError("runner: expected env_id, seed and stream")
+        phases = data.get("phases")
+        if not isinstance(phases, list) or not phases:
+            raise ValueError("runner.phases: expected a list of phases")
+        announce, done = data.get("announce"), data.get("done")
+        if not isinstance(announce, bool) or not isinstance(done, bool):
+            raise ValueError("runner: announce and done must be bools")
+        runner = cls(env_id, [Phase.from_data(p) for p in phases], seed, announce=announce,
+                     stream=stream)  # fmt: skip
+        for name in cls._COUNTERS:
+            value = data.get(name)
+            if not _is_int(value) or value < -1:
+                raise ValueError(f"runner.{name}: expected an int, got {value!r}")
+            setattr(runner, name, value)
+        if runner.phase_index >= len(runner.phases) or runner.phase_index < 0:
+            raise ValueError(f"runner.phase_index: {runner.phase_index} is not a phase")
+        runner.done = done
+        pending = data.get("pending")
+        if pending is not None:
+            if not isinstance(pending, bytes):
+                raise ValueError("runner.pending: expected an encoded frame")
+            runner.pending = decode(pending, Frame)
+        sim = data.get("sim")
+        if sim is not None:
+            phase = runner.phases[runner.phase_index]
+            runner._sim = Simulation(phase.track, phase.world, 0)
+            runner._sim.restore(sim)
+        return runner
 
     # -- life cycle -------------------------------------------------------------------------
     def start(self) -> list[Message]:
@@ -196,3 +282,7 @@ class EnvRunner:
             at_step=self.step_count,
             count=len(self.phases),
         )
+
+
+def _is_int(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)

@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -96,6 +97,7 @@ class Simulation:
         self._gains = (1.0, 1.0)
         self._wheels = (0.0, 0.0)
         self._seg = 0
+        self._t = 0.0
         self._lap = 0
         self._steps = 0
         n_seg = len(self.track.points) - 1
@@ -198,6 +200,67 @@ class Simulation:
         if result.terminated or result.truncated:
             self._needs_reset = True
         return result
+
+    def state(self) -> dict[str, Any]:
+        """What changes as the simulation runs, as plain data: :meth:`restore` puts it back into
+        a Simulation made with the same track and world (what derives from those, the floor
+        included, is made again by the constructor)."""
+        return {
+            "track": self.track.fingerprint(),
+            "robot": self.robot.state(),
+            "rng": self.rng.bit_generator.state,
+            "sim_time": self.sim_time,
+            "needs_reset": self._needs_reset,
+            "pose": self._pose,
+            "pending": list(self._pending),
+            "gains": self._gains,
+            "wheels": self._wheels,
+            "seg": self._seg,
+            "t": self._t,
+            "lap": self._lap,
+            "steps": self._steps,
+        }
+
+    def restore(self, state: dict[str, Any]) -> None:
+        """Continue from :meth:`state`, bit for bit.
+
+        :raises ValueError: malformed state, or one made on another track's geometry.
+        """
+        if not isinstance(state, dict):
+            raise ValueError("sim: expected a mapping")
+        if state.get("track") != self.track.fingerprint():
+            raise ValueError(f"sim.track: the checkpoint's track is not {self.track.name!r} as "
+                             f"it is now ({self.track.source})")  # fmt: skip
+        rng = np.random.default_rng(0)
+        try:
+            rng.bit_generator.state = state["rng"]
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ValueError(f"sim.rng: not a generator state ({exc})") from None
+        pending = state.get("pending")
+        ok = isinstance(pending, list) and len(pending) == self.world.latency_steps
+        if not ok or not all(_index(a, N_ACTIONS) for a in pending):
+            raise ValueError(f"sim.pending: expected {self.world.latency_steps} actions")
+        for name in ("seg", "lap", "steps"):
+            if not _index(state.get(name), self._n_seg if name == "seg" else None):
+                raise ValueError(f"sim.{name}: expected a valid index, got {state.get(name)!r}")
+        needs_reset = state.get("needs_reset")
+        if not isinstance(needs_reset, bool):
+            raise ValueError("sim.needs_reset: expected a bool")
+        sim_time, t = _finite(state.get("sim_time"), 1, "sim_time") + _finite(
+            state.get("t"), 1, "t"
+        )
+        pose = _finite(state.get("pose"), 3, "pose")
+        gains = _finite(state.get("gains"), 2, "gains")
+        wheels = _finite(state.get("wheels"), 2, "wheels")
+        self.robot.restore(state.get("robot") or {})
+        self.rng = rng
+        self.sim_time = sim_time
+        self._needs_reset = needs_reset
+        self._pose = (pose[0], pose[1], pose[2])
+        self._pending = deque(pending)
+        self._gains = (gains[0], gains[1])
+        self._wheels = (wheels[0], wheels[1])
+        self._seg, self._t, self._lap, self._steps = state["seg"], t, state["lap"], state["steps"]
 
     # -- internals --------------------------------------------------------------------------
 
@@ -305,3 +368,17 @@ class Simulation:
             episode_step=self._steps,
             wheel_speeds=self._wheels,
         )
+
+
+def _index(value: Any, size: int | None) -> bool:
+    """``value`` is an int (not a bool), in 0..size-1 when a size is given."""
+    if isinstance(value, bool) or not isinstance(value, int):
+        return False
+    return size is None or 0 <= value < size
+
+
+def _finite(value: Any, n: int, where: str) -> tuple[float, ...]:
+    items = value if isinstance(value, tuple | list) else (value,)
+    if len(items) != n or not all(isinstance(v, float) and math.isfinite(v) for v in items):
+        raise ValueError(f"sim.{where}: expected {n} finite floats, got {value!r}")
+    return tuple(items)

@@ -19,6 +19,7 @@ the track, heading along the track: the first frame shows d = 50 and reward 0.5.
 
 from __future__ import annotations
 
+import hashlib
 import itertools
 import json
 import math
@@ -89,6 +90,13 @@ class Track:
     """Where the track came from (a file path or ``<data>``)."""
     description: str = ""
     """Free text from the track file."""
+
+    def fingerprint(self) -> dict[str, Any]:
+        """What identifies the line a simulation ran on (name and a digest of the geometry),
+        so a checkpoint stored by track name finds out when the file has changed since."""
+        h = hashlib.sha256(np.ascontiguousarray(self.points, dtype="<f8").tobytes())
+        h.update(repr((self.closed, self.width, self.start, self.start_s)).encode())
+        return {"name": self.name, "points": len(self.points), "sha256": h.hexdigest()}
 
     @property
     def length(self) -> float:

@@ -6,6 +6,7 @@ import json
 
 import pytest
 
+from services.common.statefile import LEARNER_FILE
 from tests.integration.conftest import history_figures, load_results
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(600)]
@@ -37,7 +38,7 @@ def test_act_first_run_completes_and_repeats_bit_for_bit(tiny_up, tmp_path) -> N
     assert [s["track"] for s in a["subtasks"]] == ["straight", "zero", "slalom"]
     for s in a["subtasks"]:
         assert s["history"]["steps"] == STEPS and s["last_policy"]["steps"] == EVALS
-    assert (dir_a / "checkpoints" / "learner.pt").exists()
+    assert (dir_a / LEARNER_FILE).exists()
     assert history_figures(a) == history_figures(b)
     assert [s["last_policy"] for s in a["subtasks"]] == [s["last_policy"] for s in b["subtasks"]]
     # The option reaches the learner: the other order learns (and acts) otherwise.

@@ -8,7 +8,6 @@ the same seed, every field equal except the wall-clock timing.
 from __future__ import annotations
 
 import json
-import pickle
 import shutil
 import signal
 import subprocess
@@ -19,7 +18,10 @@ from typing import Any
 
 import pytest
 
+from services.common import statefile
 from services.common.config_file import ConfigError
+from services.common.statefile import EVALUATOR_FILE, LEARNER_FILE
+from services.simulator.journal import CHECKPOINT_GLOB
 from tests.integration.conftest import ROOT, load_results, run_cli
 from trackshift.experiment import resolve_experiment
 from trackshift.up import clear_run_dir, document_differences, resume_experiment
@@ -40,7 +42,7 @@ def _args(cfg: Path, seed: int, steps: int = TRAIN_STEPS, evals: int = 100) -> l
 
 
 def _sim_checkpoint_steps(run_dir: Path) -> list[int]:
-    return [int(p.stem.split("-")[2]) for p in (run_dir / "state").glob("sim-train-*.ckpt")]
+    return [int(p.stem.split("-")[2]) for p in (run_dir / "state").glob(CHECKPOINT_GLOB)]
 
 
 def _without_timing(results: dict[str, Any]) -> dict[str, Any]:
@@ -74,8 +76,8 @@ def test_interrupted_run_resumes_to_the_results_of_an_uninterrupted_one(tmp_path
     try:
         deadline = time.monotonic() + 300
         while not (
-            (run_dir / "checkpoints" / "learner.pt").is_file()
-            and (run_dir / "state" / "evaluator.pkl").is_file()
+            (run_dir / LEARNER_FILE).is_file()
+            and (run_dir / EVALUATOR_FILE).is_file()
             and max(_sim_checkpoint_steps(run_dir), default=0) > TRAIN_STEPS
         ):
             assert up.poll() is None, f"the run ended before the interrupt: {up.stderr.read()}"
@@ -89,7 +91,7 @@ def test_interrupted_run_resumes_to_the_results_of_an_uninterrupted_one(tmp_path
             up.wait()
     assert up.returncode == 130, err[-3000:]
     assert not (run_dir / "results.json").exists(), "the run finished before the interrupt"
-    wall_before = pickle.loads((run_dir / "state" / "evaluator.pkl").read_bytes())["train_wall_s"]
+    wall_before = statefile.load(run_dir / EVALUATOR_FILE, "evaluator")["train_wall_s"]
     assert wall_before > 0
     config_before = (run_dir / "config.json").read_text()
     logs_before = {p.name: p.read_bytes() for p in (run_dir / "logs").iterdir()}

@@ -6,6 +6,7 @@ import re
 
 import pytest
 
+from services.common.statefile import LEARNER_FILE
 from tests.integration.conftest import history_figures, load_results
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(300)]
@@ -42,7 +43,7 @@ def test_up_writes_results_for_each_qtable_preset(tiny_up, preset) -> None:
         pids |= set(re.findall(rf" {name} \[pid (\d+)\]", log))
     assert len(pids) == 3
     assert (run_dir / "config.json").exists()
-    assert (run_dir / "checkpoints" / "learner.pt").exists()
+    assert (run_dir / LEARNER_FILE).exists()
     # The Rerun recording: valid, with one reward row per training step and every evaluation.
     from services.evaluator.recording import read_contents, verify_recording
 

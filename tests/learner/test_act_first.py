@@ -18,6 +18,7 @@ import pytest
 from protocol.codec import decode
 from protocol.keys import Keys
 from protocol.messages import Command, Frame
+from services.common import statefile
 from services.learner.agents import make_agent
 from services.learner.config import ConfigError, LearnerConfig
 from services.learner.describe import describe
@@ -283,8 +284,6 @@ def test_a_resumed_run_continues_as_the_uninterrupted_one(tmp_path, preset, act_
 
 
 def test_divergence_with_act_first_keeps_the_last_good_checkpoint(tmp_path, monkeypatch):
-    import torch
-
     frames = frame_stream(10)
     node = make_node(config("dqn-er", act_first=True), seed=6, run_dir=tmp_path, every=5)
     feed(node, frames[:12])
@@ -294,7 +293,7 @@ def test_divergence_with_act_first_keeps_the_last_good_checkpoint(tmp_path, monk
     ):
         node._on_frame(frames[i], Sink().put)
         i += 1
-    path = tmp_path / "checkpoints" / "learner.pt"
+    path = tmp_path / statefile.LEARNER_FILE
     good = path.read_bytes()
     learn = node.agent.learn
 
@@ -310,7 +309,7 @@ def test_divergence_with_act_first_keeps_the_last_good_checkpoint(tmp_path, monk
     assert decode(sink.sent[-1], Command).frame_seq == frames[i].seq  # acted, then diverged
     assert node.mid_step  # so run() writes no final checkpoint either
     assert path.read_bytes() == good
-    assert torch.load(path, weights_only=False)["step"] % 5 == 0
+    assert statefile.load(path, "learner")["node"]["step"] % 5 == 0
 
 
 # -- the config field ----------------------------------------------------------------------------
