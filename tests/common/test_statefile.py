@@ -64,8 +64,16 @@ def test_every_kind_of_value_comes_back_exactly() -> None:
         "none": None,
         "bools": [True, False],
         "ints": [0, -1, 2**63 - 1, -(2**63), 2**127 + 12345, -(2**200)],
-        "floats": [0.1, -0.0, 5e-324, 1.7976931348623157e308, float("inf"), -float("inf"),
-                   float("nan"), odd_nan],  # fmt: skip
+        "floats": [
+            0.1,
+            -0.0,
+            5e-324,
+            1.7976931348623157e308,
+            float("inf"),
+            -float("inf"),
+            float("nan"),
+            odd_nan,
+        ],
         "text": "déjà vu ✓ \x00",
         "bytes": [b"", b"\x00\xff" * 100, bytearray(b"ab")],
         "tuple": (1, (2.5, "x"), ()),
@@ -74,16 +82,42 @@ def test_every_kind_of_value_comes_back_exactly() -> None:
         (1, 2): {"tuple key": True},
         -7: {0: {1: [None]}},
         "tag-like keys": {"d": 1, "a": "0", "T": [], "m": None},
-        "arrays": [(np.arange(12) % 5).astype(dt).reshape(3, 4) for dt in
-                   ("bool", "uint8", "uint16", "uint32", "uint64", "int8", "int16", "int32",
-                    "int64", "float16", "float32", "float64")],  # fmt: skip
-        "odd arrays": [np.array(2.5), np.zeros((0, 3), np.int64), np.arange(10.0)[::3],
-                       np.arange(6, dtype=">i4")],  # fmt: skip
-        "scalars": [np.float64(0.1), np.float32(1.5), np.int64(-3), np.uint64(2**64 - 1),
-                    np.bool_(True)],  # fmt: skip
-        "tensors": [torch.arange(6, dtype=torch.float32).reshape(2, 3), torch.tensor(7),
-                    torch.zeros(0, dtype=torch.int64),
-                    torch.Generator().manual_seed(5).get_state()],  # fmt: skip
+        "arrays": [
+            (np.arange(12) % 5).astype(dt).reshape(3, 4)
+            for dt in (
+                "bool",
+                "uint8",
+                "uint16",
+                "uint32",
+                "uint64",
+                "int8",
+                "int16",
+                "int32",
+                "int64",
+                "float16",
+                "float32",
+                "float64",
+            )
+        ],
+        "odd arrays": [
+            np.array(2.5),
+            np.zeros((0, 3), np.int64),
+            np.arange(10.0)[::3],
+            np.arange(6, dtype=">i4"),
+        ],
+        "scalars": [
+            np.float64(0.1),
+            np.float32(1.5),
+            np.int64(-3),
+            np.uint64(2**64 - 1),
+            np.bool_(True),
+        ],
+        "tensors": [
+            torch.arange(6, dtype=torch.float32).reshape(2, 3),
+            torch.tensor(7),
+            torch.zeros(0, dtype=torch.int64),
+            torch.Generator().manual_seed(5).get_state(),
+        ],
     }
     back = roundtrip(tree)
     expected = dict(tree)
@@ -198,7 +232,7 @@ def _file_with(tree_text: str, arrays: dict[str, np.ndarray] | None = None, **me
 )
 def test_a_damaged_or_foreign_file_is_refused_by_name(damage, says) -> None:
     good = dumps("test", {"weights": np.arange(100.0), "n": 3})
-    with pytest.raises(StateFileError, match="^state/test.safetensors: ") as err:
+    with pytest.raises(StateFileError, match=r"^state/test\.safetensors: ") as err:
         loads(damage(good), "test", LABEL)
     assert says in str(err.value)
     assert "--fresh" in str(err.value)
@@ -209,7 +243,7 @@ def test_load_names_the_file_within_the_run_directory(tmp_path) -> None:
     statefile.save(path, "test", {"v": (1, 2)})
     assert statefile.load(path, "test") == {"v": (1, 2)}
     path.write_bytes(path.read_bytes()[:40])
-    with pytest.raises(StateFileError, match="^state/x.safetensors: "):
+    with pytest.raises(StateFileError, match=r"^state/x\.safetensors: "):
         statefile.load(path, "test")
     with pytest.raises(StateFileError, match="cannot be read"):
         statefile.load(tmp_path / "state" / "missing.safetensors", "test")
