@@ -1,0 +1,248 @@
+"""A run directory is data: a crafted or damaged state file is refused, never run.
+
+For each service's state (the learner's checkpoint, the evaluator's state, the simulator's
+checkpoints), a pickle whose loading would write a marker file, placed under the old and the
+new file name, and the real file cut in half, make the service's resume path raise
+`StateFileError` naming the file, and the marker never appears. One end-to-end run checks that
+`trackshift up` then stops at once with exit code 2 and the service's one-line message.
+"""
+
+from __future__ import annotations
+
+import io
+import logging
+import os
+import pickle
+import shlex
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from protocol.keys import Keys
+from services.common import statefile
+from services.common.runtime import atomic_write_json, run_service
+from services.common.statefile import StateFileError
+from services.evaluator.node import EvaluatorNode
+from services.evaluator.settings import resolve as evaluator_settings
+from services.learner.node import LearnerNode
+from services.learner.presets import get_preset
+from services.learner.settings import LearnerSettings
+from services.learner.settings import resolve as learner_settings
+from services.simulator.checkpoint import read_runner
+from services.simulator.journal import checkpoint_name
+from services.simulator.node import SimulatorNode
+from services.simulator.settings import resolve as simulator_settings
+from tests.integration.conftest import run_cli
+
+RUN = "hostile"
+LOG = logging.getLogger("test.hostile")
+TINY = ["--preset", "qtable", "--train-steps", "300", "--eval-steps", "50"]
+
+
+def doc(run: str = RUN, seed: int = 1) -> dict[str, Any]:
+    return {"experiment": {"run_id": run, "preset": "qtable", "seed": seed, "train_steps": 300,
+                           "eval_steps": 50}}  # fmt: skip
+
+
+class _Shell:
+    def __init__(self, marker: Path) -> None:
+        self.marker = marker
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        return os.system, (f"echo pwned > {shlex.quote(str(self.marker))}",)
+
+
+class _Write:
+    def __init__(self, marker: Path) -> None:
+        self.marker = marker
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        return exec, (f"open({str(self.marker)!r}, 'w').write('pwned')",)
+
+
+def crafted(marker: Path, form: str) -> bytes:
+    """A file whose unpickling writes ``marker`` (twice over: a shell and a Python write), as
+    the old formats held them: a plain pickle, ``torch.save``'s zip, the simulator's header."""
+    payload = [_Shell(marker), _Write(Path(f"{marker}.py"))]
+    if form == "torch":
+        import torch
+
+        buf = io.BytesIO()
+        torch.save(payload, buf)
+        return buf.getvalue()
+    data = pickle.dumps(payload)
+    return b"\x01\x00" + data if form == "sim" else data
+
+
+def test_the_crafted_files_do_run_code_when_unpickled(tmp_path: Path) -> None:
+    """The control: each crafted file writes its marker when loaded the old way."""
+    import torch
+
+    for form in ("pickle", "torch", "sim"):
+        marker = tmp_path / f"control-{form}"
+        data = crafted(marker, form)
+        if form == "torch":
+            torch.load(io.BytesIO(data), weights_only=False)
+        else:
+            pickle.loads(data[2:] if form == "sim" else data)
+        assert marker.read_text().strip() == "pwned"
+        assert Path(f"{marker}.py").read_text() == "pwned"
+
+
+# -- each service's resume path ---------------------------------------------------------------
+def learner(run_dir: Path, run: str = RUN, settings: LearnerSettings | None = None) -> LearnerNode:
+    settings = settings or learner_settings(doc(run))
+    return LearnerNode(None, Keys(run), settings, run_dir, LOG)  # type: ignore[arg-type]
+
+
+def evaluator(run_dir: Path, run: str = RUN) -> EvaluatorNode:
+    return EvaluatorNode(None, Keys(run), evaluator_settings(doc(run)), run_dir, LOG)  # type: ignore[arg-type]
+
+
+def simulator(run_dir: Path, seed: int = 1) -> SimulatorNode:
+    settings = simulator_settings(doc(seed=seed))
+    return SimulatorNode(None, Keys(RUN), settings, run_dir, LOG, wait_for=())  # type: ignore[arg-type]
+
+
+def resume(service: str, run_dir: Path) -> None:
+    """The service's resume path, as its node runs it at start-up."""
+    if service == "learner":
+        learner(run_dir)._resume()
+    elif service == "evaluator":
+        evaluator(run_dir)._resume()
+    else:
+        simulator(run_dir)._start_training()
+
+
+SIM_NEW = f"state/{checkpoint_name(0, 0)}"
+SIM_OLD = SIM_NEW.replace(".safetensors", ".ckpt")
+FILES = {
+    "learner": (statefile.LEARNER_FILE, statefile.LEGACY_FILES["learner"]),
+    "evaluator": (statefile.EVALUATOR_FILE, statefile.LEGACY_FILES["evaluator"]),
+    "simulator": (SIM_NEW, SIM_OLD),
+}
+CASES = [
+    (service, name, form)
+    for service, names in FILES.items()
+    for name in names
+    for form in ("pickle", "torch", "sim")
+]
+
+
+@pytest.mark.parametrize(("service", "name", "form"), CASES)
+def test_a_crafted_pickle_is_refused_and_never_run(tmp_path: Path, service, name, form) -> None:
+    run_dir = tmp_path / "run"
+    marker = tmp_path / "marker"
+    path = run_dir / name
+    path.parent.mkdir(parents=True)
+    path.write_bytes(crafted(marker, form))
+    with pytest.raises(StateFileError) as err:
+        resume(service, run_dir)
+    message = str(err.value)
+    assert message.startswith(f"{name}: "), message
+    assert "older trackshift (pickle), which is not read; rerun with --fresh" in message
+    assert not marker.exists() and not Path(f"{marker}.py").exists()
+
+
+def write_real(service: str, run_dir: Path) -> Path:
+    """The service's real state file, as a run writes it (after some work for the simulator)."""
+    if service == "learner":
+        learner(run_dir)._checkpoint()
+        return run_dir / statefile.LEARNER_FILE
+    if service == "evaluator":
+        evaluator(run_dir)._checkpoint()
+        return run_dir / statefile.EVALUATOR_FILE
+    node = simulator(run_dir)
+    runner = node._train_runner()
+    runner.start()
+    for _ in range(25):
+        runner.apply(2)
+    node._checkpoint(runner)
+    (path,) = (run_dir / "state").glob("sim-train-*.safetensors")
+    return path
+
+
+@pytest.mark.parametrize("service", list(FILES))
+def test_a_truncated_state_file_is_refused(tmp_path: Path, service) -> None:
+    run_dir = tmp_path / "run"
+    path = write_real(service, run_dir)
+    if service == "simulator":
+        assert read_runner(path).step_count == 25  # the whole file is good
+    else:
+        assert learner(run_dir)._resume() if service == "learner" else evaluator(run_dir)._resume()
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) // 2])
+    with pytest.raises(StateFileError) as err:
+        resume(service, run_dir)
+    message = str(err.value)
+    assert message.startswith(f"{statefile.label_of(path)}: "), message
+    assert "truncated" in message and message.endswith("remove the run directory or rerun with "
+                                                       "--fresh")  # fmt: skip
+
+
+def test_a_learner_checkpoint_of_another_run_or_config_is_refused(tmp_path: Path) -> None:
+    run_dir = tmp_path / "run"
+    write_real("learner", run_dir)
+    with pytest.raises(StateFileError, match="made for another run"):
+        learner(run_dir, run="someone-else")._resume()
+    with pytest.raises(StateFileError, match="made for another run"):
+        learner(run_dir, settings=learner_settings({**doc(), "experiment": {
+            **doc()["experiment"], "preset": "dqn-er"}}))._resume()  # fmt: skip
+    other = LearnerSettings("qtable", get_preset("qtable", {"gamma": 0.5}), 1)
+    with pytest.raises(StateFileError, match=r"does not match this learner.*gamma"):
+        learner(run_dir, settings=other)._resume()
+
+
+def test_an_evaluator_state_of_another_run_is_refused(tmp_path: Path) -> None:
+    run_dir = tmp_path / "run"
+    write_real("evaluator", run_dir)
+    with pytest.raises(StateFileError, match="written for another run"):
+        evaluator(run_dir, run="someone-else")._resume()
+
+
+def test_a_simulator_checkpoint_of_another_seed_is_refused(tmp_path: Path) -> None:
+    run_dir = tmp_path / "run"
+    write_real("simulator", run_dir)
+    with pytest.raises(StateFileError, match="another schedule or seed"):
+        simulator(run_dir, seed=2)._start_training()
+
+
+def test_a_refused_state_file_ends_the_service_with_one_line_and_exit_2(capsys) -> None:
+    class Refusing:
+        def run(self, stop: Any) -> int:
+            raise statefile.refuse("state/x.safetensors", "not a trackshift checkpoint (test)")
+
+    code = run_service("learner", "test", ["--run-id", "refusing", "--log-level", "ERROR"],
+                       lambda d: None, lambda *a: Refusing())  # fmt: skip
+    assert code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["trackshift learner: state/x.safetensors: not a trackshift checkpoint (test); "
+                   "remove the run directory or rerun with --fresh"]  # fmt: skip
+
+
+# -- end to end -------------------------------------------------------------------------------
+@pytest.mark.timeout(180)
+def test_up_on_a_run_directory_with_a_crafted_checkpoint_stops_with_exit_2(tmp_path) -> None:
+    from trackshift.experiment import resolve_experiment
+    from trackshift.up import build_parser, experiment_document
+
+    run_dir = tmp_path / "run"
+    argv = [*TINY, "--run-dir", str(run_dir), "--quiet"]
+    exp = resolve_experiment(experiment_document(build_parser().parse_args(argv)))
+    atomic_write_json(run_dir / "config.json", exp.document)  # a partial run of this experiment
+    marker = tmp_path / "marker"
+    (run_dir / "checkpoints").mkdir()
+    (run_dir / statefile.LEARNER_FILE).write_bytes(crafted(marker, "torch"))
+
+    proc = run_cli("up", *argv, timeout=150)
+    assert proc.returncode == 2, proc.stderr[-3000:]
+    line = (f"trackshift learner: {statefile.LEARNER_FILE}: written by an older trackshift "
+            "(pickle), which is not read; rerun with --fresh")  # fmt: skip
+    assert line in proc.stderr
+    assert "restarting" not in proc.stderr
+    log = (run_dir / "logs" / "learner.log").read_text()
+    assert [ln for ln in log.splitlines() if ln.startswith("trackshift learner:")] == [line]
+    assert "Traceback" not in log
+    assert not marker.exists() and not Path(f"{marker}.py").exists()
+    assert not (run_dir / "results.json").exists()
