@@ -142,7 +142,7 @@ def _digest(text: str, arrays: dict[str, np.ndarray]) -> str:
     for name in sorted(arrays):
         arr = arrays[name]
         h.update(f"\0{name}\0{arr.dtype.name}\0{list(arr.shape)}\0".encode())
-        h.update(memoryview(arr).cast("B") if arr.size else b"")
+        h.update(arr.reshape(-1).view(np.uint8).data)  # C-contiguous: no copy
     return h.hexdigest()
 
 

@@ -139,19 +139,19 @@ class EnvRunner:
         if not isinstance(data, dict):
             raise ValueError("runner: expected a mapping")
         env_id, seed, stream = data.get("env_id"), data.get("seed"), data.get("stream")
-        if not (isinstance(env_id, str) and isinstance(stream, str) and _is_int(seed)):
+        if not (isinstance(env_id, str) and isinstance(stream, str) and isinstance(seed, int)):
             raise ValueError("runner: expected env_id, seed and stream")
         phases = data.get("phases")
         if not isinstance(phases, list) or not phases:
             raise ValueError("runner.phases: expected a list of phases")
         announce, done = data.get("announce"), data.get("done")
-        if not isinstance(announce, bool) or not isinstance(done, bool):
-            raise ValueError("runner: announce and done must be bools")
+        if isinstance(seed, bool) or not isinstance(announce, bool) or not isinstance(done, bool):
+            raise ValueError("runner: expected an int seed and bools announce and done")
         runner = cls(env_id, [Phase.from_data(p) for p in phases], seed, announce=announce,
                      stream=stream)  # fmt: skip
         for name in cls._COUNTERS:
             value = data.get(name)
-            if not _is_int(value) or value < -1:
+            if not isinstance(value, int) or isinstance(value, bool) or value < -1:
                 raise ValueError(f"runner.{name}: expected an int, got {value!r}")
             setattr(runner, name, value)
         if runner.phase_index >= len(runner.phases) or runner.phase_index < 0:
@@ -282,7 +282,3 @@ class EnvRunner:
             at_step=self.step_count,
             count=len(self.phases),
         )
-
-
-def _is_int(value: Any) -> bool:
-    return isinstance(value, int) and not isinstance(value, bool)

@@ -237,8 +237,9 @@ class Simulation:
         except (KeyError, TypeError, ValueError) as exc:
             raise ValueError(f"sim.rng: not a generator state ({exc})") from None
         pending = state.get("pending")
-        ok = isinstance(pending, list) and len(pending) == self.world.latency_steps
-        if not ok or not all(_index(a, N_ACTIONS) for a in pending):
+        if not isinstance(pending, list) or len(pending) != self.world.latency_steps:
+            raise ValueError(f"sim.pending: expected {self.world.latency_steps} actions")
+        if not all(_index(a, N_ACTIONS) for a in pending):
             raise ValueError(f"sim.pending: expected {self.world.latency_steps} actions")
         for name in ("seg", "lap", "steps"):
             if not _index(state.get(name), self._n_seg if name == "seg" else None):
