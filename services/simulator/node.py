@@ -99,6 +99,8 @@ class SimulatorNode:
         self.state_dir = run_dir / "state" if run_dir is not None else None
         self.action_log: ActionLog | None = None
         self.resumed_from: int | None = None
+        self._recovery_read = False
+        self._recovered: tuple[EnvRunner, list[tuple[int, int]]] | None = None
         # realtime bookkeeping
         self.latest: dict[str, Command] = {}
         self.held: dict[str, int] = {}
@@ -110,6 +112,7 @@ class SimulatorNode:
     # -- wiring -----------------------------------------------------------------------------
     def run(self, stop: Any) -> int:
         self._render_floors()
+        self._recovery()
         k = self.keys
         if self.settings.sim_processes > 1:
             # Every shard starts its envs once all shards are up (each declares its token after
@@ -396,18 +399,16 @@ class SimulatorNode:
                 self._add_env(runner)
                 self._publish(runner, runner.start())
             return
-        ckpt = latest_checkpoint(self.state_dir) if self.state_dir is not None else None
-        recover = ckpt is not None and not self.settings.realtime
-        if recover:
-            assert ckpt is not None and self.state_dir is not None
-            runner = read_runner(ckpt)
-            self._check_schedule(runner, ckpt)
+        recovery = self._recovery()
+        recover = recovery is not None
+        if recovery is not None:
+            runner, logged = recovery
             self._add_env(runner)
             start_step = runner.step_count
             messages: list[Message] = []
             if runner.pending is not None:
                 messages.append(runner.pending)
-            for seq, action in ActionLog.read(self.state_dir / ACTION_LOG):
+            for seq, action in logged:
                 if runner.pending is None or seq < runner.pending.seq:
                     continue  # written before the checkpoint was
                 if seq != runner.pending.seq:
@@ -432,6 +433,28 @@ class SimulatorNode:
             self.action_log = ActionLog(self.state_dir / ACTION_LOG)
             if not recover:
                 self._checkpoint(runner)
+
+    def _recovery(self) -> tuple[EnvRunner, list[tuple[int, int]]] | None:
+        """The training env from its newest checkpoint and the action log (lockstep, one
+        training env), None when the run has no checkpoint yet. Read once: ``run`` reads it at
+        start-up, so that a bad file stops the service before any peer waits for it.
+
+        :raises StateFileError: a checkpoint or log that cannot be resumed from.
+        """
+        if not self._recovery_read:
+            self._recovery_read = True
+            self._recovered = self._read_recovery()
+        return self._recovered
+
+    def _read_recovery(self) -> tuple[EnvRunner, list[tuple[int, int]]] | None:
+        if self.state_dir is None or self.settings.realtime or self.settings.train_envs > 1:
+            return None
+        ckpt = latest_checkpoint(self.state_dir)
+        if ckpt is None:
+            return None
+        runner = read_runner(ckpt)
+        self._check_schedule(runner, ckpt)
+        return runner, ActionLog.read(self.state_dir / ACTION_LOG)
 
     def _check_schedule(self, runner: EnvRunner, path: Path) -> None:
         """Refuse a checkpoint of another schedule, seed or env than this run's.
