@@ -256,6 +256,13 @@ def _dec(x: Any, arrays: dict[str, np.ndarray]) -> Any:
     raise ValueError(f"unknown tag {tag!r}")
 
 
+RESTORE_ERRORS: tuple[type[Exception], ...] = (
+    ValueError, TypeError, KeyError, IndexError, AttributeError, RuntimeError, ArithmeticError
+)  # fmt: skip
+"""What putting a well-formed tree of the wrong shape into objects raises (``load_state_dict``,
+``from_data``): the file does not fit this service, and is refused as such."""
+
+
 # -- checking what a tree holds --------------------------------------------------------------
 def expect(value: Any, kind: type | tuple[type, ...], where: str) -> Any:
     """``value`` when it is of ``kind`` (a bool is not an int here unless ``kind`` says so).

@@ -471,7 +471,7 @@ class EvaluatorNode:
             plan = EvalPlan.from_data(d["plan"])
             for point in values["curve"]:
                 expect(point, dict, "curve[]")
-        except ValueError as exc:
+        except statefile.RESTORE_ERRORS as exc:
             raise statefile.refuse(label, f"not an evaluator state ({exc})") from None
         if d["run"] != self._fingerprint():
             raise statefile.refuse(label, f"written for another run ({d['run']}, this is "

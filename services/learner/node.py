@@ -374,14 +374,14 @@ class LearnerNode:
             returns = statefile.expect(node["recent_returns"], list, "node.recent_returns")
             for r in returns:
                 statefile.expect(r, float, "node.recent_returns[]")
-        except ValueError as exc:
+        except statefile.RESTORE_ERRORS as exc:
             raise statefile.refuse(label, f"not a learner checkpoint ({exc})") from None
         if state["run"] != self._fingerprint():
             raise statefile.refuse(label, f"made for another run ({state['run']}, this is "
                                           f"{self._fingerprint()})")  # fmt: skip
         try:
             self.agent.load_state_dict(state["agent"])
-        except (KeyError, RuntimeError, ValueError, TypeError, IndexError) as exc:
+        except statefile.RESTORE_ERRORS as exc:
             raise statefile.refuse(label, f"does not match this learner ({exc!r})") from None
         for name, value in values.items():
             setattr(self, name, value)

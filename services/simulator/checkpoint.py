@@ -35,7 +35,7 @@ def load_runner(data: bytes, label: str) -> EnvRunner:
     tree = statefile.loads(data, KIND, label)
     try:
         return EnvRunner.from_data(tree)
-    except (ValueError, TypeError, KeyError) as exc:  # ProtocolError is a ValueError
+    except (*statefile.RESTORE_ERRORS, OSError) as exc:  # ProtocolError is a ValueError
         raise statefile.refuse(label, f"not a usable simulator checkpoint ({exc})") from None
 
 

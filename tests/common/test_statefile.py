@@ -274,3 +274,21 @@ def test_an_action_log_record_out_of_range_is_refused_not_applied(tmp_path) -> N
         f.write(struct.pack("<qB", 2, 9))
     with pytest.raises(StateFileError, match=r"^state/sim-actions.log: record 2 .*--fresh"):
         ActionLog.read(path)
+
+
+def test_any_flipped_byte_or_cut_of_a_real_file_is_refused() -> None:
+    cfg = get_preset("dqn-er", {"batch_size": 8, "buffer_size": 50})
+    agent = make_agent(cfg, 1)
+    drive(agent, np.random.default_rng(0), 30)
+    good = dumps("learner", {"agent": agent.state_dict(), "note": "x"})
+    rng = np.random.default_rng(7)
+    header_end = 8 + int.from_bytes(good[:8], "little")
+    spots = [*rng.integers(0, header_end, 300).tolist(), *rng.integers(0, len(good), 100).tolist()]
+    for i in spots:
+        bad = bytearray(good)
+        bad[i] ^= 1 << int(rng.integers(0, 8))
+        with pytest.raises(StateFileError):
+            loads(bytes(bad), "learner", LABEL)
+    for n in range(0, len(good), max(1, len(good) // 200)):
+        with pytest.raises(StateFileError):
+            loads(good[:n], "learner", LABEL)

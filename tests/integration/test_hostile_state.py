@@ -246,3 +246,48 @@ def test_up_on_a_run_directory_with_a_crafted_checkpoint_stops_with_exit_2(tmp_p
     assert "Traceback" not in log
     assert not marker.exists() and not Path(f"{marker}.py").exists()
     assert not (run_dir / "results.json").exists()
+
+
+def _leaves(tree: Any, path: tuple[Any, ...] = ()) -> list[tuple[Any, ...]]:
+    if isinstance(tree, dict):
+        return [p for k, v in tree.items() for p in _leaves(v, (*path, k))] or [path]
+    if isinstance(tree, list) and tree:
+        return [p for i, v in enumerate(tree) for p in _leaves(v, (*path, i))]
+    return [path]
+
+
+def _replaced(tree: Any, path: tuple[Any, ...], value: Any) -> Any:
+    if not path:
+        return value
+    head, rest = path[0], path[1:]
+    if isinstance(tree, dict):
+        return {k: _replaced(v, rest, value) if k == head else v for k, v in tree.items()}
+    return [_replaced(v, rest, value) if i == head else v for i, v in enumerate(tree)]
+
+
+@pytest.mark.parametrize("service", list(FILES))
+def test_a_well_formed_file_with_wrong_values_is_refused_or_resumed_never_a_crash(
+    tmp_path: Path, service
+) -> None:
+    """Every leaf of a real state tree replaced by values of the wrong type (the file itself
+    intact, checksum and all): the resume raises `StateFileError` or goes through."""
+    import random
+
+    run_dir = tmp_path / "run"
+    path = write_real(service, run_dir)
+    kind = service
+    tree = statefile.load(path, kind)
+    assert tree
+    leaves = _leaves(tree)
+    random.Random(0).shuffle(leaves)
+    refused = 0
+    for leaf in leaves[:25]:
+        for value in ("x", None, -5, 2.5, [], {"k": 1}):
+            statefile.save(path, kind, _replaced(tree, leaf, value))
+            try:
+                resume(service, run_dir)
+            except StateFileError:
+                refused += 1
+            except AttributeError as exc:  # the simulator past its resume: no session here
+                assert service == "simulator" and "declare_publisher" in str(exc), leaf
+    assert refused > 0
