@@ -459,7 +459,8 @@ class EvaluatorNode:
 
         :raises StateFileError: it is malformed or was written for another run.
         """
-        expect, names = statefile.expect, (*self._STATE_TYPES, "run", "subtasks")
+        expect = statefile.expect
+        names = (*self._STATE_TYPES, "run", "subtasks", "train_episodes", "plan")
         try:
             d = statefile.expect_dict(state, names, "state")
             values = {n: expect(d[n], k, n) for n, k in self._STATE_TYPES.items()}
@@ -483,11 +484,11 @@ class EvaluatorNode:
 
     _STATE_TYPES: ClassVar[dict[str, type | tuple[type, ...]]] = {
         "schedule_count": (int, type(None)), "schedule_done": bool, "train_last_seq": int,
-        "train_episodes": dict, "plan": dict, "curve": list, "train_steps": int,
-        "eval_steps_done": int, "eval_wall_s": float, "train_wall_s": float,
-        "untimed_train_steps": int,
+        "curve": list, "train_steps": int, "eval_steps_done": int, "eval_wall_s": float,
+        "train_wall_s": float, "untimed_train_steps": int,
     }  # fmt: skip
-    """The fields of the state file besides the run and the sub-tasks, with their types."""
+    """The plain fields of the state file, with their types (the run, the sub-tasks, the
+    episodes and the plan have their own checks)."""
 
     def _request_replay(self) -> None:
         """Training frames are missing before the ones held: ask for the simulator's journal
