@@ -286,3 +286,14 @@ def expect_dict(value: Any, keys: tuple[str, ...], where: str) -> dict[str, Any]
     if missing:
         raise ValueError(f"{where}: no {missing[0]!r}")
     return value  # type: ignore[no-any-return]
+
+
+def expect_floats(value: Any, n: int, where: str) -> tuple[float, ...]:
+    """``value`` as ``n`` finite floats (``value`` itself one float, or a tuple or list).
+
+    :raises ValueError: naming ``where`` and what was found.
+    """
+    items = value if isinstance(value, tuple | list) else (value,)
+    if len(items) != n or not all(isinstance(v, float) and math.isfinite(v) for v in items):
+        raise ValueError(f"{where}: expected {n} finite floats, got {value!r}")
+    return tuple(items)

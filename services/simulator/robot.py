@@ -38,6 +38,8 @@ from typing import Any, NoReturn
 import pymunk
 from pymunk._chipmunk import lib as _cp
 
+from services.common.statefile import expect_dict, expect_floats
+
 MASS = 0.135
 """kg"""
 CHASSIS_RADIUS = 0.0475
@@ -91,15 +93,17 @@ class Robot:
             "angular_velocity": b.angular_velocity,
         }
 
-    def restore(self, state: dict[str, Any]) -> None:
+    def restore(self, state: Any) -> None:
         """Put the body in a :meth:`state` (checked: finite floats).
 
         :raises ValueError: malformed state.
         """
-        x, y = _floats(state.get("position"), 2, "robot.position")
-        (angle,) = _floats((state.get("angle"),), 1, "robot.angle")
-        vx, vy = _floats(state.get("velocity"), 2, "robot.velocity")
-        (omega,) = _floats((state.get("angular_velocity"),), 1, "robot.angular_velocity")
+        names = ("position", "angle", "velocity", "angular_velocity")
+        expect_dict(state, names, "robot")
+        x, y = expect_floats(state["position"], 2, "robot.position")
+        (angle,) = expect_floats(state["angle"], 1, "robot.angle")
+        vx, vy = expect_floats(state["velocity"], 2, "robot.velocity")
+        (omega,) = expect_floats(state["angular_velocity"], 1, "robot.angular_velocity")
         self.place(x, y, angle)
         self.body.velocity = (vx, vy)
         self.body.angular_velocity = omega
@@ -147,13 +151,6 @@ class Robot:
         """(x, y, theta) of the axle centre, metres and radians."""
         p = _cp.cpBodyGetPosition(self._body_ptr)
         return p.x, p.y, _cp.cpBodyGetAngle(self._body_ptr)
-
-
-def _floats(value: Any, n: int, where: str) -> tuple[float, ...]:
-    ok = isinstance(value, tuple | list) and len(value) == n
-    if not ok or not all(isinstance(v, float) and math.isfinite(v) for v in value):
-        raise ValueError(f"{where}: expected {n} finite floats, got {value!r}")
-    return tuple(value)
 
 
 def _detach(space: pymunk.Space, body: pymunk.Body, shape: pymunk.Shape) -> None:

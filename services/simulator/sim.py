@@ -18,6 +18,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from protocol.actions import ACTIONS, N_ACTIONS, NO_MOVEMENT
+from services.common.statefile import expect_floats
 from services.simulator.camera import HEIGHT, WIDTH, colour, detect_left_edge, sample_coverage
 from services.simulator.floor import floor_for
 from services.simulator.reward import normalised_deviation, reward
@@ -247,13 +248,12 @@ class Simulation:
         needs_reset = state.get("needs_reset")
         if not isinstance(needs_reset, bool):
             raise ValueError("sim.needs_reset: expected a bool")
-        sim_time, t = _finite(state.get("sim_time"), 1, "sim_time") + _finite(
-            state.get("t"), 1, "t"
-        )
-        pose = _finite(state.get("pose"), 3, "pose")
-        gains = _finite(state.get("gains"), 2, "gains")
-        wheels = _finite(state.get("wheels"), 2, "wheels")
-        self.robot.restore(state.get("robot") or {})
+        (sim_time,) = expect_floats(state.get("sim_time"), 1, "sim.sim_time")
+        (t,) = expect_floats(state.get("t"), 1, "sim.t")
+        pose = expect_floats(state.get("pose"), 3, "sim.pose")
+        gains = expect_floats(state.get("gains"), 2, "sim.gains")
+        wheels = expect_floats(state.get("wheels"), 2, "sim.wheels")
+        self.robot.restore(state.get("robot"))
         self.rng = rng
         self.sim_time = sim_time
         self._needs_reset = needs_reset
@@ -376,10 +376,3 @@ def _index(value: Any, size: int | None) -> bool:
     if isinstance(value, bool) or not isinstance(value, int):
         return False
     return size is None or 0 <= value < size
-
-
-def _finite(value: Any, n: int, where: str) -> tuple[float, ...]:
-    items = value if isinstance(value, tuple | list) else (value,)
-    if len(items) != n or not all(isinstance(v, float) and math.isfinite(v) for v in items):
-        raise ValueError(f"sim.{where}: expected {n} finite floats, got {value!r}")
-    return tuple(items)
