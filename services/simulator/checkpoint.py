@@ -19,6 +19,9 @@ from services.simulator.runner import EnvRunner
 KIND = "simulator"
 """The state files' ``kind``."""
 
+_REFUSED: tuple[type[Exception], ...] = (*statefile.RESTORE_ERRORS, OSError)
+"""What a tree of the wrong shape raises here (OSError: a track file that cannot be read)."""
+
 
 def dump_runner(runner: EnvRunner) -> bytes:
     """The runner (its simulation, RNG, counters and pending frame) as a state file's bytes."""
@@ -35,7 +38,7 @@ def load_runner(data: bytes, label: str) -> EnvRunner:
     tree = statefile.loads(data, KIND, label)
     try:
         return EnvRunner.from_data(tree)
-    except (*statefile.RESTORE_ERRORS, OSError) as exc:  # ProtocolError is a ValueError
+    except _REFUSED as exc:  # a ProtocolError (the pending frame) is a ValueError
         raise statefile.refuse(label, f"not a usable simulator checkpoint ({exc})") from None
 
 
