@@ -291,3 +291,22 @@ def test_a_well_formed_file_with_wrong_values_is_refused_or_resumed_never_a_cras
             except AttributeError as exc:  # the simulator past its resume: no session here
                 assert service == "simulator" and "declare_publisher" in str(exc), leaf
     assert refused > 0
+
+
+def test_up_refuses_an_old_pickled_simulator_checkpoint_before_starting_anything(
+    tmp_path, capsys
+) -> None:
+    from trackshift.experiment import resolve_experiment
+    from trackshift.up import build_parser, experiment_document, main
+
+    run_dir = tmp_path / "run"
+    argv = [*TINY, "--run-dir", str(run_dir), "--quiet"]
+    exp = resolve_experiment(experiment_document(build_parser().parse_args(argv)))
+    atomic_write_json(run_dir / "config.json", exp.document)
+    marker = tmp_path / "marker"
+    (run_dir / SIM_OLD).parent.mkdir()
+    (run_dir / SIM_OLD).write_bytes(crafted(marker, "sim"))
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert f"trackshift up: {SIM_OLD}: written by an older trackshift (pickle)" in err
+    assert not (run_dir / "logs").exists() and not marker.exists()
