@@ -288,7 +288,7 @@ def test_a_well_formed_file_with_wrong_values_is_refused_or_resumed_never_a_cras
                 resume(service, run_dir)
             except StateFileError:
                 refused += 1
-            except AttributeError as exc:  # the simulator past its resume: no session here
+            except AttributeError as exc:  # the simulator past its resume: no Zenoh here
                 assert service == "simulator" and "declare_publisher" in str(exc), leaf
     assert refused > 0
 
