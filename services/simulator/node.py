@@ -38,12 +38,13 @@ from protocol.errors import ProtocolError
 from protocol.keys import TRAIN_ENV, Keys, simulator_service, train_env_id
 from protocol.messages import Command, EnvControl, EnvControlReply, Frame, RunDone, SubtaskEvent
 from protocol.session import publisher
+from services.common import statefile
 from services.common.runtime import (
     atomic_write_bytes,
     run_service,
     write_service_stats,
 )
-from services.simulator.checkpoint import dump_runner, load_runner
+from services.simulator.checkpoint import dump_runner, read_runner
 from services.simulator.control import Refused, check_env, check_open
 from services.simulator.floor import floor_for
 from services.simulator.journal import (
@@ -101,6 +102,8 @@ class SimulatorNode:
         self.state_dir = run_dir / "state" if run_dir is not None else None
         self.action_log: ActionLog | None = None
         self.resumed_from: int | None = None
+        self._recovery_read = False
+        self._recovered: tuple[EnvRunner, list[tuple[int, int]]] | None = None
         # realtime bookkeeping
         self.latest: dict[str, Command] = {}
         self.held: dict[str, int] = {}
@@ -112,6 +115,7 @@ class SimulatorNode:
     # -- wiring -----------------------------------------------------------------------------
     def run(self, stop: Any) -> int:
         self._render_floors()
+        self._recovery()
         k = self.keys
         if self.settings.sim_processes > 1:
             # Every shard starts its envs once all shards are up (each declares its token after
@@ -441,17 +445,16 @@ class SimulatorNode:
                 self._add_env(runner)
                 self._publish(runner, runner.start())
             return
-        ckpt = latest_checkpoint(self.state_dir) if self.state_dir is not None else None
-        recover = ckpt is not None and not self.settings.realtime
-        if recover:
-            assert ckpt is not None and self.state_dir is not None
-            runner = load_runner(ckpt.read_bytes())
+        recovery = self._recovery()
+        recover = recovery is not None
+        if recovery is not None:
+            runner, logged = recovery
             self._add_env(runner)
             start_step = runner.step_count
             messages: list[Message] = []
             if runner.pending is not None:
                 messages.append(runner.pending)
-            for seq, action in ActionLog.read(self.state_dir / ACTION_LOG):
+            for seq, action in logged:
                 if runner.pending is None or seq < runner.pending.seq:
                     continue  # written before the checkpoint was
                 if seq != runner.pending.seq:
@@ -476,6 +479,39 @@ class SimulatorNode:
             self.action_log = ActionLog(self.state_dir / ACTION_LOG)
             if not recover:
                 self._checkpoint(runner)
+
+    def _recovery(self) -> tuple[EnvRunner, list[tuple[int, int]]] | None:
+        """The training env from its newest checkpoint and the action log (lockstep, one
+        training env), None when the run has no checkpoint yet. Read once: ``run`` reads it at
+        start-up, so that a bad file stops the service before any peer waits for it.
+
+        :raises StateFileError: a checkpoint or log that cannot be resumed from.
+        """
+        if not self._recovery_read:
+            self._recovery_read = True
+            self._recovered = self._read_recovery()
+        return self._recovered
+
+    def _read_recovery(self) -> tuple[EnvRunner, list[tuple[int, int]]] | None:
+        if self.state_dir is None or self.settings.realtime or self.settings.train_envs > 1:
+            return None
+        ckpt = latest_checkpoint(self.state_dir)
+        if ckpt is None:
+            return None
+        runner = read_runner(ckpt)
+        self._check_schedule(runner, ckpt)
+        return runner, ActionLog.read(self.state_dir / ACTION_LOG)
+
+    def _check_schedule(self, runner: EnvRunner, path: Path) -> None:
+        """Refuse a checkpoint of another schedule, seed or env than this run's.
+
+        :raises StateFileError: naming the file.
+        """
+        expected = self._train_runner()
+        mine = (expected.env_id, expected.seed, expected.stream, expected.phases)
+        if (runner.env_id, runner.seed, runner.stream, runner.phases) != mine:
+            raise statefile.refuse(statefile.label_of(path), "made for another schedule or seed "
+                                   "than this run's")  # fmt: skip
 
     def _step(self, runner: EnvRunner, action: int) -> None:
         """Apply a lockstep command: logged first, so a restart can re-apply it (one training

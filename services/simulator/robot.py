@@ -33,10 +33,12 @@ from __future__ import annotations
 
 import math
 import weakref
-from typing import NoReturn
+from typing import Any, NoReturn
 
 import pymunk
 from pymunk._chipmunk import lib as _cp
+
+from services.common.statefile import expect_dict, expect_floats
 
 MASS = 0.135
 """kg"""
@@ -77,8 +79,34 @@ class Robot:
 
     def __reduce_ex__(self, protocol: object) -> NoReturn:
         # A copy would share this space, body and shape, and whichever copy died first would
-        # detach them under the other. Checkpoints store the state instead (checkpoint.py).
-        raise TypeError("a Robot cannot be copied or pickled; checkpoint.py stores its state")
+        # detach them under the other. Checkpoints store the state instead (:meth:`state`).
+        raise TypeError("a Robot cannot be copied or pickled; Robot.state() gives its state")
+
+    def state(self) -> dict[str, Any]:
+        """The body's pose and velocities, as plain data (all a step reads of the space: the
+        body is alone in it, so nothing else carries over from one step to the next)."""
+        b = self.body
+        return {
+            "position": tuple(b.position),
+            "angle": b.angle,
+            "velocity": tuple(b.velocity),
+            "angular_velocity": b.angular_velocity,
+        }
+
+    def restore(self, state: Any) -> None:
+        """Put the body in a :meth:`state` (checked: finite floats).
+
+        :raises ValueError: malformed state.
+        """
+        names = ("position", "angle", "velocity", "angular_velocity")
+        expect_dict(state, names, "robot")
+        x, y = expect_floats(state["position"], 2, "robot.position")
+        (angle,) = expect_floats(state["angle"], 1, "robot.angle")
+        vx, vy = expect_floats(state["velocity"], 2, "robot.velocity")
+        (omega,) = expect_floats(state["angular_velocity"], 1, "robot.angular_velocity")
+        self.place(x, y, angle)
+        self.body.velocity = (vx, vy)
+        self.body.angular_velocity = omega
 
     def place(self, x: float, y: float, theta: float) -> None:
         """Put the robot at a pose, at rest.
