@@ -14,7 +14,18 @@ from services.evaluator.plan import CellResult
 from services.evaluator.settings import resolve
 from tests.learner.test_act_first import frame_stream
 
-DOC = {"experiment": {"run_id": "state", "preset": "qtable", "eval_steps": 50}}
+# The evaluator believes only sub-task events that fit the schedule it resolves: this one.
+DOC = {
+    "experiment": {"run_id": "state", "preset": "qtable", "eval_steps": 50, "schedule": "two"},
+    "schedules": {
+        "two": {
+            "subtasks": [
+                {"track": "straight", "steps": 30, "overrides": {"motor_gains": [1.0, 0.5]}},
+                {"track": "zero", "steps": 30, "overrides": {"motor_gains": [1.0, 0.5]}},
+            ]
+        }
+    },
+}
 
 
 def node(run_dir: Path) -> EvaluatorNode:
@@ -27,7 +38,7 @@ def test_a_resumed_evaluator_holds_what_it_checkpointed(tmp_path: Path) -> None:
     for index, track in enumerate(("straight", "zero")):
         a._on_subtask_event(SubtaskEvent(env="train", kind="start", index=index, track=track,
                                          steps=30, overrides={"motor_gains": [1.0, 0.5]},
-                                         at_step=0, count=2))  # fmt: skip
+                                         at_step=30 * index, count=2))  # fmt: skip
     for frame in frame_stream(3, (30, 12))[:-2]:  # the last episode still open
         a._on_train_frame(frame)
     a.plan.add_policy(1, 4)
