@@ -24,6 +24,8 @@ from typing import Any
 
 import zenoh
 
+from services.common.runtime import StopFlag
+
 log = logging.getLogger("trackshift.router")
 
 DEFAULT_LISTEN: tuple[str, ...] = ("tcp/127.0.0.1:7447",)
@@ -126,13 +128,14 @@ def listen_endpoints(config: zenoh.Config) -> list[str]:
 
 def serve(
     settings: RouterSettings,
-    stop: threading.Event,
+    stop: threading.Event | StopFlag,
     on_ready: Callable[[zenoh.Session], None] | None = None,
 ) -> None:
     """Run a router until ``stop`` is set, then close it.
 
     :param settings: what to listen on and which config file to start from.
-    :param stop: set it (from a signal handler or another thread) to shut the router down.
+    :param stop: set it (a signal handler: a `StopFlag`; another thread: either) to shut the
+        router down.
     :param on_ready: called with the open session once the router listens.
     :raises RouterConfigError: the settings are unusable.
     :raises zenoh.ZError: Zenoh could not open the router (e.g. the port is taken).
@@ -186,11 +189,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         stream=sys.stderr,
     )
     settings = RouterSettings(listen=tuple(args.listen), config_file=args.zenoh_config)
-    stop = threading.Event()
+    stop = StopFlag()
 
     def _on_signal(signum: int, _frame: FrameType | None) -> None:
-        log.info("received %s", signal.Signals(signum).name)
-        stop.set()
+        stop.signum = signum  # only recorded: safe when signals come in a burst (StopFlag)
 
     previous = {sig: signal.signal(sig, _on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
@@ -208,6 +210,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
+    if stop.signum > 0:
+        log.info("stopped by %s", signal.Signals(stop.signum).name)
     return 0
 
 

@@ -9,7 +9,7 @@ import os
 import signal
 import sys
 import tempfile
-import threading
+import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol, TypeVar
@@ -21,6 +21,7 @@ from services.common.config_file import (
     load_document,
     merge,
 )
+from services.common.runlock import RunDirInUse, RunLock
 
 if TYPE_CHECKING:
     from protocol.keys import Keys
@@ -71,15 +72,50 @@ def setup_logging(service: str, level: str = "INFO") -> logging.Logger:
     return logging.getLogger(f"trackshift.{service}")
 
 
-def stop_event_on_signals() -> threading.Event:
-    """An event set by SIGINT/SIGTERM, so main loops end and close their Zenoh session.
+class StopFlag:
+    """A stop request: set from a signal handler, read by a service's main loop.
 
-    (An open session with a callback subscriber hangs the process at exit: SPEC, pitfalls.)
+    Setting it is one attribute store, so the handler can run any number of times, nested in
+    itself too (a second SIGTERM while the first is handled) without waiting on anything;
+    ``threading.Event.set`` takes a lock, and a signal delivered while it is held would wait on
+    it forever.
     """
-    stop = threading.Event()
+
+    POLL_S = 0.05
+    """How often :meth:`wait` looks at the flag."""
+
+    __slots__ = ("signum",)
+
+    def __init__(self) -> None:
+        self.signum = 0
+        """The last signal that set the flag (-1 when set by :meth:`set`); 0 while unset."""
+
+    def set(self, signum: int = -1) -> None:
+        self.signum = signum or -1
+
+    def is_set(self) -> bool:
+        return self.signum != 0
+
+    def wait(self, timeout: float | None = None) -> bool:
+        """Sleep until the flag is set or ``timeout`` seconds pass (None: until set); whether
+        it is set. Sleeps in short steps: no lock, and a signal ends each sleep early."""
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while not self.is_set():
+            left = self.POLL_S if deadline is None else deadline - time.monotonic()
+            if left <= 0:
+                return False
+            time.sleep(min(self.POLL_S, left))
+        return True
+
+
+def stop_event_on_signals() -> StopFlag:
+    """A flag set by SIGINT/SIGTERM, so main loops end and close their Zenoh session (an open
+    session with a callback subscriber hangs the process at exit). The handler only records
+    the signal; the main loop acts on it."""
+    stop = StopFlag()
 
     def _handler(signum: int, _frame: object) -> None:
-        stop.set()
+        stop.signum = signum  # nothing else: safe however often and however nested
 
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, _handler)
@@ -138,7 +174,7 @@ def write_service_stats(
 class Node(Protocol):
     """A service's node: runs until the run is done or ``stop`` is set; returns the exit code."""
 
-    def run(self, stop: threading.Event) -> int: ...
+    def run(self, stop: StopFlag) -> int: ...
 
 
 def run_service(
@@ -167,7 +203,7 @@ def run_service(
         ``dataclasses.replace(settings, shard=args.shard)``; a `ConfigError` it raises exits 2
         like a bad file (None: the settings as resolved).
     """
-    from protocol.keys import Keys
+    from protocol.keys import Keys, simulator_service
     from protocol.session import open_session, zenoh_config
 
     parser = service_parser(name, description)
@@ -188,12 +224,30 @@ def run_service(
     except (ConfigError, ValueError) as exc:
         print(f"trackshift {name}: {exc}", file=sys.stderr)
         return 2
-    stop = stop_event_on_signals()
     run_dir = Path(args.run_dir) if args.run_dir else None
-    if run_dir is not None and (run_dir / "results.json").exists():
-        # A restart after the run ended (or a second launch): nothing is left to do, and
-        # waiting for peers that have exited would hang.
-        log.info("the run in %s is complete (results.json exists): nothing to do", run_dir)
-        return 0
-    with open_session(config) as session:
-        return make_node(session, keys, settings, run_dir, log, every).run(stop)
+    lock = None
+    if run_dir is not None:
+        # One process per service (simulator shard) and run directory: a second one would
+        # resume from the same checkpoints as the first and write over its files.
+        shard = getattr(args, "shard", 0) or 0
+        lock = RunLock(run_dir, simulator_service(shard) if name == "simulator" else name)
+        try:
+            lock.acquire()
+        except RunDirInUse as exc:
+            print(f"trackshift {name}: {exc}", file=sys.stderr)
+            return 2
+        except OSError as exc:
+            print(f"trackshift {name}: --run-dir: cannot lock {lock.path}: {exc}", file=sys.stderr)
+            return 2
+    stop = stop_event_on_signals()
+    try:
+        if run_dir is not None and (run_dir / "results.json").exists():
+            # A restart after the run ended (or a second launch): nothing is left to do, and
+            # waiting for peers that have exited would hang.
+            log.info("the run in %s is complete (results.json exists): nothing to do", run_dir)
+            return 0
+        with open_session(config) as session:
+            return make_node(session, keys, settings, run_dir, log, every).run(stop)
+    finally:
+        if lock is not None:
+            lock.release()
