@@ -3,7 +3,20 @@
 Starts the simulator, the learner and the evaluator as separate OS processes on loopback (each
 the same command a user runs by hand), watches their progress over Zenoh, prints the paper-style
 table at the end and stops everything cleanly, on Ctrl-C too. Exit status: 0 when the run
-completed, 1 when a service failed, 2 for a bad config or option (nothing started), 130 on Ctrl-C.
+completed; 1 when a service failed (crashed or exited before the run ended, beyond
+``--restarts``) or the run stalled (no progress for ``--stall-timeout`` seconds); 2 for a bad
+config or option, or a run directory in use by another ``up`` or service (nothing started);
+130 on Ctrl-C or SIGTERM.
+
+Supervision, like compose's ``restart: on-failure``: a service that crashes, or exits 0 while
+the run has not ended (no ``results.json``, e.g. after a stray SIGTERM), is restarted from its
+checkpoint up to ``--restarts`` times. A watchdog stops a run that makes no progress (no
+training step in the learner's stats, no sub-task event, evaluation step or result, no file
+written under ``state/``, ``traces/``, ``checkpoints/``, ``snapshots/``) for
+``--stall-timeout`` seconds (``[experiment].stall_timeout``, default 300; 0 disables it),
+saying which part stalled at which step. `up` holds ``RUN/.up.lock`` (``fcntl.flock``) for its
+whole life and each service its own ``RUN/.<service>.lock``, so a second ``up`` or a service
+started by hand on the same directory is refused at once.
 
 A run directory is resumable (lockstep): ``up`` again on a partial run (a ``config.json`` and no
 ``results.json``, e.g. after Ctrl-C, SIGTERM or a reboot) with the same experiment reuses that
@@ -25,25 +38,29 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import os
 import queue
 import shutil
 import signal
 import subprocess
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
 from protocol.keys import TRAIN_ENV, Keys, simulator_service
 from services.common.config_file import (
+    STALL_TIMEOUT,
     ConfigError,
     check_document,
     load_document,
     merge,
     section,
+    stall_timeout,
 )
+from services.common.runlock import RunDirInUse, RunLock, is_lock_file, probe
 from services.common.runtime import atomic_write_json
 from trackshift.experiment import Experiment, resolve_experiment
 
@@ -101,8 +118,17 @@ def build_parser() -> argparse.ArgumentParser:
         "--restarts",
         type=int,
         default=5,
-        help="times a crashed service is restarted (from its checkpoint) before the run is "
-        "given up (default 5; 0 = never)",
+        help="times a crashed service, or one that exits before the run ended, is restarted "
+        "(from its checkpoint) before the run is given up (default 5; 0 = never)",
+    )
+    p.add_argument(
+        "--stall-timeout",
+        type=float,
+        default=None,
+        metavar="SECONDS",
+        help="stop the run (exit 1) when it makes no progress for this long: no training step, "
+        "evaluation step or checkpoint (default [experiment].stall_timeout, else "
+        f"{STALL_TIMEOUT:g}; 0 = never)",
     )
     p.add_argument(
         "--fresh",
@@ -158,13 +184,14 @@ def _flatten(value: Any, path: str, out: dict[str, Any]) -> None:
 
 
 def document_differences(stored: dict[str, Any], new: dict[str, Any]) -> list[str]:
-    """The fields where two resolved experiment documents differ, the run id left aside, as
-    ``"experiment.seed: 3 in the run directory, 4 now"``."""
+    """The fields where two resolved experiment documents differ, the run id and the stall
+    timeout left aside, as ``"experiment.seed: 3 in the run directory, 4 now"``."""
     flat: list[dict[str, Any]] = []
     for doc in (stored, new):
         out: dict[str, Any] = {}
         _flatten(json.loads(json.dumps(doc)), "", out)  # tuples and lists alike, as in JSON
         out.pop("experiment.run_id", None)
+        out.pop("experiment.stall_timeout", None)  # how `up` watches, not what runs
         flat.append(out)
     old, now = flat
     missing = object()
@@ -180,17 +207,21 @@ def document_differences(stored: dict[str, Any], new: dict[str, Any]) -> list[st
 
 def _is_run_entry(path: Path) -> bool:
     name = path.name
-    return name in RUN_ENTRIES or (name.startswith(".") and name.endswith(".tmp"))
+    return (
+        name in RUN_ENTRIES
+        or (name.startswith(".") and name.endswith(".tmp"))
+        or is_lock_file(name)  # `up`'s and the services' .<owner>.lock
+    )
 
 
-def clear_run_dir(run_dir: Path) -> bool:
-    """``--fresh``: remove a run directory; False when there was none.
+def check_clearable(run_dir: Path) -> None:
+    """``--fresh``'s check, made before anything is written there.
 
-    :raises ConfigError: it holds something a run does not write (a mistyped ``--run-dir``
-        must not cost anyone their files).
+    :raises ConfigError: ``run_dir`` is not a directory, or holds something a run does not
+        write (a mistyped ``--run-dir`` must not cost anyone their files).
     """
     if not run_dir.exists():
-        return False
+        return
     if not run_dir.is_dir():
         raise ConfigError(f"--run-dir: {run_dir} is not a directory")
     foreign = sorted(p.name for p in run_dir.iterdir() if not _is_run_entry(p))
@@ -199,7 +230,27 @@ def clear_run_dir(run_dir: Path) -> bool:
             f"--fresh: {run_dir} holds files a run does not write ({', '.join(foreign[:5])}); "
             "not clearing it: remove it yourself or choose another --run-dir"
         )
-    shutil.rmtree(run_dir)
+
+
+def clear_run_dir(run_dir: Path) -> bool:
+    """``--fresh``: remove a run directory; False when there was none. Lock files stay (the
+    caller holds its own; removing one a process is opening would let two hold "the" lock),
+    and so does the directory when any is left.
+
+    :raises ConfigError: see :func:`check_clearable`.
+    """
+    check_clearable(run_dir)
+    if not run_dir.exists():
+        return False
+    for entry in run_dir.iterdir():
+        if is_lock_file(entry.name):
+            continue
+        if entry.is_dir() and not entry.is_symlink():
+            shutil.rmtree(entry)
+        else:
+            entry.unlink()
+    with contextlib.suppress(OSError):
+        run_dir.rmdir()  # only when empty
     return True
 
 
@@ -295,6 +346,8 @@ class Service:
     def stop(self, timeout: float = 10.0) -> None:
         if self.proc is not None and self.proc.poll() is None:
             self.proc.send_signal(signal.SIGTERM)
+            # A suspended one (SIGSTOP, a stray Ctrl-Z) could act on it only when resumed.
+            self.proc.send_signal(signal.SIGCONT)
             try:
                 self.proc.wait(timeout)
             except subprocess.TimeoutExpired:
@@ -339,7 +392,7 @@ def service_commands(
 
 @dataclass
 class Progress:
-    """What the monitor has heard, for the progress line."""
+    """What the monitor has heard, for the progress line and the stall watchdog."""
 
     step: int = 0
     subtask: int = 0
@@ -350,6 +403,12 @@ class Progress:
     track: str = ""
     evals: int = 0
     done: bool = False
+    training_done: bool = False
+    """The simulator said the schedule is done (its ``schedule_done`` event)."""
+    stats_at: float | None = None
+    """When (``time.monotonic``) the learner's last stats arrived; None before any."""
+    eval_moves: int = 0
+    """Evaluation commands seen that differ from the one before (a re-sent one is no step)."""
 
     def line(self) -> str:
         mean = sum(self.returns) / len(self.returns) if self.returns else float("nan")
@@ -358,6 +417,11 @@ class Progress:
             f"step {self.step:>7}  eps {self.epsilon:.3f}  {self.rate:7.0f} steps/s  "
             f"recent returns {mean:8.2f}  evaluations {self.evals}/{self.subtask_count or '?'}"
         )
+
+    def signature(self) -> tuple[Any, ...]:
+        """Everything that changes when the run moves (the watchdog compares these)."""
+        return (self.step, self.subtask, self.evals, self.done, self.training_done,
+                self.eval_moves)  # fmt: skip
 
 
 class Monitor:
@@ -370,15 +434,26 @@ class Monitor:
         self.inbox: queue.Queue[tuple[str, bytes]] = queue.Queue()
         self.session = open_session(zenoh_config(connect=connect), retries=20)
         k = self.keys
+        self._last_eval_cmd = b""
+        self._eval_moves = 0
 
         def push(kind: str) -> Any:
             return lambda s: self.inbox.put((kind, s.payload.to_bytes()))
+
+        def eval_cmd(sample: Any) -> None:
+            # One per evaluation step: only compared, never queued or decoded. The evaluation
+            # after training can run for long with nothing else to show that it moves.
+            payload = sample.payload.to_bytes()
+            if payload != self._last_eval_cmd:
+                self._last_eval_cmd = payload
+                self._eval_moves += 1
 
         self.subs = [
             self.session.declare_subscriber(k.stats(), push("stats")),
             self.session.declare_subscriber(k.subtask(TRAIN_ENV), push("subtask")),
             self.session.declare_subscriber(k.any_eval_result(), push("result")),
             self.session.declare_subscriber(k.eval_done(), push("done")),
+            self.session.declare_subscriber(f"{k.root}/sim/eval-$*/cmd", eval_cmd),
         ]
 
     def drain(self, progress: Progress) -> None:
@@ -386,6 +461,7 @@ class Monitor:
         from protocol.errors import ProtocolError
         from protocol.messages import EvalResult, LearnerStats, RunDone, SubtaskEvent
 
+        progress.eval_moves = self._eval_moves
         while True:
             try:
                 kind, payload = self.inbox.get_nowait()
@@ -397,11 +473,14 @@ class Monitor:
                     progress.step, progress.subtask = s.step, s.subtask
                     progress.epsilon, progress.rate = s.epsilon, s.steps_per_s
                     progress.returns = list(s.recent_returns)
+                    progress.stats_at = time.monotonic()
                 elif kind == "subtask":
                     e = decode(payload, SubtaskEvent)
                     progress.subtask_count = e.count
                     if e.kind == "start":
                         progress.subtask, progress.track = e.index, e.track
+                    elif e.kind == "schedule_done":
+                        progress.training_done = True
                 elif kind == "result":
                     decode(payload, EvalResult)
                     progress.evals += 1
@@ -417,13 +496,127 @@ class Monitor:
         self.session.close()
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(None if argv is None else list(argv))
+WATCHED = ("state", "traces", "checkpoints", "snapshots")
+"""Run-directory folders whose files change as a run moves: the simulator's checkpoints and
+action log, the evaluator's state after each evaluation, traces, the learner's checkpoint and
+snapshots."""
+DISK_POLL_S = 2.0
+"""How often the watchdog looks at the run directory."""
+
+
+def disk_signature(run_dir: Path) -> tuple[tuple[int, int, int], ...]:
+    """(files, newest mtime in ns, total size) of each folder in `WATCHED`: it changes
+    whenever a service writes there."""
+    out = []
+    for name in WATCHED:
+        count = newest = size = 0
+        with contextlib.suppress(OSError):
+            for entry in os.scandir(run_dir / name):
+                with contextlib.suppress(OSError):
+                    st = entry.stat()
+                    count += 1
+                    newest = max(newest, st.st_mtime_ns)
+                    size += st.st_size
+        out.append((count, newest, size))
+    return tuple(out)
+
+
+class Watchdog:
+    """When the run last moved: any change of what it is shown resets the clock.
+
+    :param timeout: seconds without a change after which the run counts as stalled (0: never).
+    :param clock: the time source (``time.monotonic``).
+    """
+
+    def __init__(self, timeout: float, clock: Callable[[], float] = time.monotonic) -> None:
+        self.timeout = timeout
+        self.clock = clock
+        self.moved_at = clock()
+        self.seen: Any = None
+
+    def observe(self, signature: Any) -> None:
+        if signature != self.seen:
+            self.seen = signature
+            self.moved_at = self.clock()
+
+    def idle_s(self) -> float:
+        return self.clock() - self.moved_at
+
+    def stalled(self) -> bool:
+        return self.timeout > 0 and self.idle_s() >= self.timeout
+
+
+def stall_message(
+    progress: Progress, total_steps: int, timeout: float, run_dir: Path, now: float
+) -> str:
+    """What `up` says when its watchdog stops a run: which part stalled, where."""
+    evals = f"{progress.evals} of {progress.subtask_count or '?'} evaluations done"
+    if progress.training_done or (total_steps and progress.step >= total_steps):
+        where = f"training done ({total_steps:,} steps), evaluation stalled with {evals}"
+    else:
+        stats = (
+            "no learner stats yet"
+            if progress.stats_at is None
+            else f"last learner stats {now - progress.stats_at:.0f} s ago"
+        )
+        where = (
+            f"training at step {progress.step:,} of {total_steps:,} (sub-task "
+            f"{progress.subtask + 1}, {stats}), {evals}"
+        )
+    return (
+        f"trackshift up: no progress for {timeout:g} s: {where}; stopped; see {run_dir / 'logs'}/"
+    )
+
+
+def check_counts(args: argparse.Namespace) -> None:
+    """Refuse counts that make no sense before anything starts.
+
+    :raises ConfigError: a negative ``--restarts`` or ``--stall-timeout``.
+    """
+    if args.restarts < 0:
+        raise ConfigError(f"--restarts: a count >= 0 (0 = never restart), got {args.restarts}")
+    if args.stall_timeout is not None and not 0 <= args.stall_timeout < float("inf"):
+        raise ConfigError(
+            f"--stall-timeout: seconds >= 0 (0 disables the watchdog), got {args.stall_timeout:g}"
+        )
+
+
+@dataclass
+class Plan:
+    """What `main` settled before starting anything."""
+
+    exp: Experiment
+    run_dir: Path
+    stall_s: float
+    lock: RunLock
+
+
+def prepare(args: argparse.Namespace) -> Plan | int:
+    """Resolve the experiment, lock the run directory, clear or resume it; an exit code when
+    nothing is to run (2 for a bad config or option or a run directory in use, 0 for a
+    complete run), with its message printed."""
+    lock: RunLock | None = None
+    resumed = False
     try:
+        check_counts(args)
         doc = experiment_document(args)
         exp = resolve_experiment(doc)
+        stall_s = (
+            float(args.stall_timeout) if args.stall_timeout is not None else stall_timeout(doc)
+        )
         run_dir = Path(args.run_dir or Path("runs") / exp.run_id).resolve()
         results_path = run_dir / "results.json"
+        if args.fresh:
+            check_clearable(run_dir)  # a foreign directory is refused before we write to it
+        elif run_dir.exists() and not run_dir.is_dir():
+            raise ConfigError(f"--run-dir: {run_dir} is not a directory")
+        # Held until `up` ends: a second `up` here would resume the same checkpoints and
+        # interleave the action log with ours.
+        lock = RunLock(run_dir, "up")
+        try:
+            lock.acquire()
+        except OSError as exc:
+            raise ConfigError(f"--run-dir: cannot lock {lock.path}: {exc}") from exc
         if args.fresh:
             if clear_run_dir(run_dir):
                 print(f"trackshift up: --fresh: cleared {run_dir}", file=sys.stderr)
@@ -432,16 +625,47 @@ def main(argv: Sequence[str] | None = None) -> int:
             from services.evaluator.results import results_table
 
             print(results_table(json.loads(results_path.read_text())))
+            lock.release()
             return 0
         else:
             given = section(doc, "experiment").get("run_id")
             exp, resumed = resume_experiment(run_dir, exp, given)
-            if resumed:
-                # Always shown, --quiet or not: the run goes on from its checkpoints.
-                print(resume_note(run_dir, exp), file=sys.stderr, flush=True)
-    except ConfigError as exc:
+        # A service started by hand on this directory: ours would be refused one by one.
+        for name in service_names(exp.sim.sim_processes):
+            busy = probe(run_dir, name)
+            if busy is not None:
+                raise busy
+        if resumed:
+            # Always shown, --quiet or not: the run goes on from its checkpoints.
+            print(resume_note(run_dir, exp), file=sys.stderr, flush=True)
+    except (ConfigError, RunDirInUse) as exc:
+        if lock is not None:
+            lock.release()
         print(f"trackshift up: {exc}", file=sys.stderr)
         return 2
+    return Plan(exp, run_dir, stall_s, lock)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(None if argv is None else list(argv))
+    plan = prepare(args)
+    if isinstance(plan, int):
+        return plan
+    try:
+        return supervise(args, plan.exp, plan.run_dir, plan.stall_s)
+    finally:
+        plan.lock.release()
+
+
+def _hold_signals(_signum: int, _frame: object) -> None:
+    """SIGINT/SIGTERM while `up` stops its services: ignored, so the stop is not cut short
+    (each service gets its SIGTERM, then SIGKILL after a bounded wait)."""
+
+
+def supervise(args: argparse.Namespace, exp: Experiment, run_dir: Path, stall_s: float) -> int:
+    """Start the services, restart those that stop before the run ended, stop a stalled run,
+    report; the exit code."""
+    results_path = run_dir / "results.json"
     run_dir.mkdir(parents=True, exist_ok=True)
     config_path = run_dir / "config.json"
     atomic_write_json(config_path, exp.document)
@@ -454,41 +678,60 @@ def main(argv: Sequence[str] | None = None) -> int:
     say(f"run {exp.run_id}: preset {exp.learner.preset}, seed {exp.sim.seed}, dir {run_dir}")
     interrupted = False
     failed: list[str] = []
+    early: set[str] = set()  # exited 0 before the run ended, not restarted
+    stall = ""
+    total_steps = sum(t.steps for t in exp.sim.schedule.subtasks)
     # SIGTERM (a supervisor, `timeout`, compose) stops the run like Ctrl-C: services first.
+    previous = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
     signal.signal(signal.SIGTERM, signal.default_int_handler)
     # And SIGINT always: a shell's background job (`... &`) inherits SIGINT ignored, which would
     # make `up` deaf to the SIGINT a sweep stops it with (it would be killed after the grace).
     signal.signal(signal.SIGINT, signal.default_int_handler)
     monitor: Monitor | None = None
     progress = Progress(subtask_count=len(exp.sim.schedule.subtasks))
+    watchdog = Watchdog(stall_s)
     try:
         for svc in services:
             svc.start()
         monitor = Monitor(exp.run_id, monitor_eps)
         last_print = 0.0
         grace_end = float("inf")
+        disk: tuple[Any, ...] = ()
+        disk_at = -float("inf")
         while True:
             monitor.drain(progress)
-            run_over = (run_dir / "results.json").exists()
+            run_over = results_path.exists()
             for svc in services:
                 code = svc.proc.poll() if svc.proc is not None else None
+                if code is None or code in FATAL_EXITS or svc.name in early:
+                    continue
                 # Like compose's restart policy "on-failure": a crash restarts the service,
                 # which resumes from its checkpoint; a config error or a diverged network
-                # (FATAL_EXITS) would only fail again, so it is not retried.
-                retry = not run_over and svc.restarts < restarts
-                if code not in (None, 0, *FATAL_EXITS) and retry:
-                    svc.restarts += 1
-                    # Always shown, --quiet or not: a crash is news even when it is mended.
-                    print(
-                        f"trackshift up: the {svc.name} stopped ({_describe_exit(code)}); "
-                        f"restarting it ({svc.restarts}/{restarts})",
-                        file=sys.stderr,
-                        flush=True,
-                    )
-                    svc.stop()
-                    svc.start()
+                # (FATAL_EXITS) would only fail again, so it is not retried. A clean exit
+                # before the results exist (a stray SIGTERM) leaves the others waiting for
+                # it forever: the same as a crash. (results.json is written before the
+                # evaluator says "done", so looking after the exit tells the two apart.)
+                if code == 0 and results_path.exists():
+                    continue
+                if run_over:
+                    continue
+                if svc.restarts >= restarts:
+                    if code == 0:
+                        early.add(svc.name)
+                    continue
+                svc.restarts += 1
+                # Always shown, --quiet or not: a crash is news even when it is mended.
+                how = "exit 0 before the run ended" if code == 0 else _describe_exit(code)
+                print(
+                    f"trackshift up: the {svc.name} stopped ({how}); "
+                    f"restarting it ({svc.restarts}/{restarts})",
+                    file=sys.stderr,
+                    flush=True,
+                )
+                svc.stop()
+                svc.start()
             codes = {s.name: s.proc.poll() for s in services if s.proc is not None}
-            failed = [n for n, c in codes.items() if c not in (None, 0)]
+            failed = [n for n, c in codes.items() if c not in (None, 0) or n in early]
             if run_over and codes.get("evaluator") == 0:
                 # The evaluator wrote the results and said so: a service that died after
                 # that lost nothing, and one still running gets a moment to exit by itself.
@@ -502,6 +745,13 @@ def main(argv: Sequence[str] | None = None) -> int:
             if failed or all(c == 0 for c in codes.values()):
                 break
             now = time.monotonic()
+            if now - disk_at >= DISK_POLL_S:
+                disk, disk_at = disk_signature(run_dir), now
+            restarted = sum(s.restarts for s in services)
+            watchdog.observe((progress.signature(), disk, restarted))
+            if watchdog.stalled():
+                stall = stall_message(progress, total_steps, stall_s, run_dir, now)
+                break
             if now - last_print >= 1.0:
                 say(progress.line())
                 last_print = now
@@ -510,10 +760,19 @@ def main(argv: Sequence[str] | None = None) -> int:
         interrupted = True
         say("interrupted: stopping the services")
     finally:
+        # A second signal must not cut the stop short (the services would lose their last
+        # checkpoint and keep the run directory): from here on they are only ignored.
+        for sig in previous:
+            signal.signal(sig, _hold_signals)
         if monitor is not None:
             monitor.close()
         for svc in reversed(services):
             svc.stop()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    if stall:
+        print(stall, file=sys.stderr)
+        return 1
     crashed = [s.name for s in services if s.name in failed and s.proc is not None
                and s.proc.returncode not in FATAL_EXITS]  # fmt: skip
     if crashed and restarts < args.restarts:
@@ -521,9 +780,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"trackshift up: not restarted: {NO_RESTART}", file=sys.stderr)
     for name in failed:
         code = next(s.proc.returncode for s in services if s.name == name and s.proc)
+        how = "exit 0 before the run ended" if name in early else _describe_exit(code)
         print(
-            f"trackshift up: the {name} failed ({_describe_exit(code)}); "
-            f"see {run_dir / 'logs' / name}.log",
+            f"trackshift up: the {name} failed ({how}); see {run_dir / 'logs' / name}.log",
             file=sys.stderr,
         )
         _tail(run_dir / "logs" / f"{name}.log")

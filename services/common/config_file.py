@@ -98,6 +98,29 @@ def checkpoint_every(doc: Mapping[str, Any]) -> int:
     return value
 
 
+STALL_TIMEOUT = 300.0
+"""Default seconds without progress after which ``trackshift up`` stops a run
+(``[experiment].stall_timeout``; 0 disables the watchdog)."""
+
+
+def stall_timeout(doc: Mapping[str, Any]) -> float:
+    """Seconds without progress before ``trackshift up`` stops the run (0: never). How a run is
+    watched, not what it computes: a resumed run may change it.
+
+    :raises ConfigError: not a number >= 0.
+    """
+    value = section(doc, "experiment").get("stall_timeout", STALL_TIMEOUT)
+    if (
+        not isinstance(value, int | float)
+        or isinstance(value, bool)
+        or not 0 <= value < float("inf")
+    ):
+        raise ConfigError(
+            f"[experiment].stall_timeout: seconds >= 0 (0 disables the watchdog), got {value!r}"
+        )
+    return float(value)
+
+
 def seed_of(doc: Mapping[str, Any]) -> int:
     """The experiment seed (``[experiment].seed``, default 1).
 
