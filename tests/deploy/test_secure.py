@@ -193,7 +193,7 @@ def test_acl_drops_writes_outside_a_services_keys(secure_router: SecureRouter) -
                 == [b"w"]
             )
         )
-        # ... but the impostor control is not, and neither may the learner query the control.
+        # ... but the impostor control is not.
         assert [r.ok for r in ev.get(f"{ROOT}/sim/control", timeout=2.0) if r.ok] == []
         assert not asked.is_set()
         # (a session's own queryables answer its queries locally: drop the impostor first)
@@ -215,9 +215,16 @@ def test_acl_drops_writes_outside_a_services_keys(secure_router: SecureRouter) -
                 == [b"x"]
             )
         )
+        # The learner may query the control too: a restarted learner asks it to replay the
+        # training frames after its checkpoint, and gets the simulator's reply.
         sim_asked.clear()
-        assert [r.ok for r in learner.get(f"{ROOT}/sim/control", timeout=2.0) if r.ok] == []
-        assert not sim_asked.is_set()
+        assert [
+            r.ok.payload.to_bytes() for r in learner.get(f"{ROOT}/sim/control", timeout=2.0) if r.ok
+        ] == [b"x"]
+        assert sim_asked.is_set()
+        # Nothing more: the simulator may not query at all (the learner's snapshots answer
+        # the evaluator, above, but not the simulator).
+        assert [r.ok for r in sim.get(f"{ROOT}/learner/snapshot/0", timeout=2.0) if r.ok] == []
 
 
 def _intruder_peer(config: zenoh.Config) -> zenoh.Config:
