@@ -510,9 +510,9 @@ def disk_signature(run_dir: Path) -> tuple[tuple[int, int, int], ...]:
     out = []
     for name in WATCHED:
         count = newest = size = 0
-        with contextlib.suppress(OSError):
-            for entry in os.scandir(run_dir / name):
-                with contextlib.suppress(OSError):
+        with contextlib.suppress(OSError), os.scandir(run_dir / name) as entries:
+            for entry in entries:
+                with contextlib.suppress(OSError):  # removed meanwhile
                     st = entry.stat()
                     count += 1
                     newest = max(newest, st.st_mtime_ns)
