@@ -35,7 +35,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
-from services.common.runtime import atomic_write_json
+from services.common.runtime import STOP_SIGNALS, atomic_write_json, interrupt_once
 
 SCHEMA = "trackshift.sweep/1"
 LOG_TAIL_LINES = 25
@@ -339,20 +339,19 @@ class Sweep:
 
 @contextlib.contextmanager
 def _sigterm_as_interrupt() -> Iterator[None]:
-    """SIGTERM takes the Ctrl-C path, so the children are stopped, not orphaned."""
-
-    def handler(_signum: int, _frame: object) -> None:
-        raise KeyboardInterrupt
-
+    """SIGTERM takes the Ctrl-C path, so the children are stopped, not orphaned; and only the
+    first signal does: a second one while the children stop is ignored, so it cannot cut their
+    stop short (``interrupt_once``)."""
     try:
-        previous = signal.signal(signal.SIGTERM, handler)
+        previous = {sig: signal.signal(sig, interrupt_once) for sig in STOP_SIGNALS}
     except ValueError:  # not the main thread: leave signals alone
         yield
         return
     try:
         yield
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -61,7 +61,12 @@ from services.common.config_file import (
     stall_timeout,
 )
 from services.common.runlock import RunDirInUse, RunLock, is_lock_file, probe
-from services.common.runtime import atomic_write_json
+from services.common.runtime import (
+    STOP_SIGNALS,
+    atomic_write_json,
+    ignore_stop_signals,
+    interrupt_once,
+)
 from trackshift.experiment import Experiment, resolve_experiment
 
 SERVICES = ("simulator", "learner", "evaluator")
@@ -657,11 +662,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         plan.lock.release()
 
 
-def _hold_signals(_signum: int, _frame: object) -> None:
-    """SIGINT/SIGTERM while `up` stops its services: ignored, so the stop is not cut short
-    (each service gets its SIGTERM, then SIGKILL after a bounded wait)."""
-
-
 def supervise(args: argparse.Namespace, exp: Experiment, run_dir: Path, stall_s: float) -> int:
     """Start the services, restart those that stop before the run ended, stop a stalled run,
     report; the exit code."""
@@ -682,15 +682,16 @@ def supervise(args: argparse.Namespace, exp: Experiment, run_dir: Path, stall_s:
     stall = ""
     total_steps = sum(t.steps for t in exp.sim.schedule.subtasks)
     # SIGTERM (a supervisor, `timeout`, compose) stops the run like Ctrl-C: services first.
-    previous = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
-    signal.signal(signal.SIGTERM, signal.default_int_handler)
     # And SIGINT always: a shell's background job (`... &`) inherits SIGINT ignored, which would
     # make `up` deaf to the SIGINT a sweep stops it with (it would be killed after the grace).
-    signal.signal(signal.SIGINT, signal.default_int_handler)
+    # Once: the signals after the first are ignored while the services stop.
+    previous = {sig: signal.getsignal(sig) for sig in STOP_SIGNALS}
     monitor: Monitor | None = None
     progress = Progress(subtask_count=len(exp.sim.schedule.subtasks))
     watchdog = Watchdog(stall_s)
     try:
+        for sig in STOP_SIGNALS:
+            signal.signal(sig, interrupt_once)
         for svc in services:
             svc.start()
         monitor = Monitor(exp.run_id, monitor_eps)
@@ -762,8 +763,8 @@ def supervise(args: argparse.Namespace, exp: Experiment, run_dir: Path, stall_s:
     finally:
         # A second signal must not cut the stop short (the services would lose their last
         # checkpoint and keep the run directory): from here on they are only ignored.
-        for sig in previous:
-            signal.signal(sig, _hold_signals)
+        for sig in STOP_SIGNALS:
+            signal.signal(sig, ignore_stop_signals)
         if monitor is not None:
             monitor.close()
         for svc in reversed(services):

@@ -122,6 +122,23 @@ def stop_event_on_signals() -> StopFlag:
     return stop
 
 
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+def ignore_stop_signals(_signum: int, _frame: object) -> None:
+    """SIGINT/SIGTERM while a supervisor (``up``, ``sweep``) stops its children: ignored. The
+    stop is under way and bounded (SIGTERM, then SIGKILL after a grace); a second signal must
+    not cut it short and leave children running."""
+
+
+def interrupt_once(_signum: int, _frame: object) -> None:
+    """A supervisor's SIGINT/SIGTERM handler: KeyboardInterrupt the first time, so its main loop
+    stops the children in order; every later signal is ignored (`ignore_stop_signals`)."""
+    for sig in STOP_SIGNALS:
+        signal.signal(sig, ignore_stop_signals)
+    raise KeyboardInterrupt
+
+
 def atomic_write_bytes(path: str | Path, data: bytes) -> None:
     """Write a file so that a reader (or a restart after kill -9) sees the old or the new content.
 

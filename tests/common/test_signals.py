@@ -11,7 +11,12 @@ from pathlib import Path
 
 import pytest
 
-from services.common.runtime import StopFlag, stop_event_on_signals
+from services.common.runtime import (
+    StopFlag,
+    ignore_stop_signals,
+    interrupt_once,
+    stop_event_on_signals,
+)
 from tests.common.helpers import kill, start_learner, wait_for_line
 
 SIGNALS = (signal.SIGINT, signal.SIGTERM)
@@ -89,3 +94,21 @@ def test_a_service_given_a_burst_of_signals_exits_cleanly(tmp_path: Path) -> Non
     finally:
         kill(proc)
     assert code == 0, log.read_text()[-3000:]
+
+
+@pytest.mark.timeout(30)
+def test_a_supervisor_is_interrupted_once_then_ignores_signals() -> None:
+    previous = {sig: signal.getsignal(sig) for sig in SIGNALS}
+    try:
+        for sig in SIGNALS:
+            signal.signal(sig, interrupt_once)
+        with pytest.raises(KeyboardInterrupt):
+            signal.raise_signal(signal.SIGTERM)
+        # while it stops its children: a burst of signals changes nothing
+        for _ in range(100):
+            signal.raise_signal(signal.SIGINT)
+            signal.raise_signal(signal.SIGTERM)
+        assert all(signal.getsignal(sig) is ignore_stop_signals for sig in SIGNALS)
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)

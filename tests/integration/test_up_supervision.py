@@ -19,7 +19,7 @@ import pytest
 from protocol.keys import Keys
 from protocol.session import free_tcp_endpoint, open_session, publisher, zenoh_config
 from services.common.config_file import ConfigError
-from services.common.runlock import RunLock, lock_path
+from services.common.runlock import RunLock, lock_path, probe
 from tests.integration.conftest import ROOT
 from trackshift import up
 from trackshift.experiment import resolve_experiment
@@ -294,3 +294,21 @@ def test_a_stalled_run_is_stopped_with_where_it_stalled(
         line,
     ), line
     assert not (run_dir / "results.json").exists()
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(400)
+def test_a_burst_of_signals_stops_up_once_and_frees_the_run_dir(
+    tmp_path: Path, running: list[subprocess.Popen[str]]
+) -> None:
+    run_dir = start_up(tmp_path, running)
+    proc = running[0]
+    learner_pid_after_checkpoint(run_dir, proc)
+    for sig in (signal.SIGTERM, signal.SIGINT, signal.SIGTERM, signal.SIGINT, signal.SIGTERM):
+        proc.send_signal(sig)
+    _out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err[-3000:]
+    assert "Traceback" not in err
+    # every service stopped with it: no lock is held, the run directory is free to resume
+    for owner in ("up", "simulator", "learner", "evaluator"):
+        assert probe(run_dir.resolve(), owner) is None, owner
