@@ -586,6 +586,15 @@ def check_counts(args: argparse.Namespace) -> None:
         )
 
 
+def service_lock_owners(run_dir: Path) -> list[str]:
+    """The services whose lock files are in ``run_dir`` (held or left behind)."""
+    try:
+        names = sorted(p.name for p in run_dir.iterdir() if is_lock_file(p.name))
+    except OSError:
+        return []
+    return [n[1 : -len(".lock")] for n in names if n != ".up.lock"]
+
+
 @dataclass
 class Plan:
     """What `main` settled before starting anything."""
@@ -615,6 +624,13 @@ def prepare(args: argparse.Namespace) -> Plan | int:
             check_clearable(run_dir)  # a foreign directory is refused before we write to it
         elif run_dir.exists() and not run_dir.is_dir():
             raise ConfigError(f"--run-dir: {run_dir} is not a directory")
+        elif results_path.exists():
+            # Complete: only read (a finished run may well be read-only), so no lock either.
+            print(f"trackshift up: the run in {run_dir} is already complete", file=sys.stderr)
+            from services.evaluator.results import results_table
+
+            print(results_table(json.loads(results_path.read_text())))
+            return 0
         # Held until `up` ends: a second `up` here would resume the same checkpoints and
         # interleave the action log with ours.
         lock = RunLock(run_dir, "up")
@@ -622,24 +638,18 @@ def prepare(args: argparse.Namespace) -> Plan | int:
             lock.acquire()
         except OSError as exc:
             raise ConfigError(f"--run-dir: cannot lock {lock.path}: {exc}") from exc
+        # A service started by hand on this directory (any shard count): ours would be
+        # refused one by one, and --fresh must not clear files it is writing.
+        for owner in service_lock_owners(run_dir):
+            busy = probe(run_dir, owner)
+            if busy is not None:
+                raise busy
         if args.fresh:
             if clear_run_dir(run_dir):
                 print(f"trackshift up: --fresh: cleared {run_dir}", file=sys.stderr)
-        elif results_path.exists():
-            print(f"trackshift up: the run in {run_dir} is already complete", file=sys.stderr)
-            from services.evaluator.results import results_table
-
-            print(results_table(json.loads(results_path.read_text())))
-            lock.release()
-            return 0
         else:
             given = section(doc, "experiment").get("run_id")
             exp, resumed = resume_experiment(run_dir, exp, given)
-        # A service started by hand on this directory: ours would be refused one by one.
-        for name in service_names(exp.sim.sim_processes):
-            busy = probe(run_dir, name)
-            if busy is not None:
-                raise busy
         if resumed:
             # Always shown, --quiet or not: the run goes on from its checkpoints.
             print(resume_note(run_dir, exp), file=sys.stderr, flush=True)

@@ -242,6 +242,11 @@ def run_service(
         print(f"trackshift {name}: {exc}", file=sys.stderr)
         return 2
     run_dir = Path(args.run_dir) if args.run_dir else None
+    if run_dir is not None and (run_dir / "results.json").exists():
+        # A restart after the run ended (or a second launch): nothing is left to do, and
+        # waiting for peers that have exited would hang.
+        log.info("the run in %s is complete (results.json exists): nothing to do", run_dir)
+        return 0
     lock = None
     if run_dir is not None:
         # One process per service (simulator shard) and run directory: a second one would
@@ -258,11 +263,6 @@ def run_service(
             return 2
     stop = stop_event_on_signals()
     try:
-        if run_dir is not None and (run_dir / "results.json").exists():
-            # A restart after the run ended (or a second launch): nothing is left to do, and
-            # waiting for peers that have exited would hang.
-            log.info("the run in %s is complete (results.json exists): nothing to do", run_dir)
-            return 0
         with open_session(config) as session:
             return make_node(session, keys, settings, run_dir, log, every).run(stop)
     finally:

@@ -84,15 +84,32 @@ def test_a_run_dir_in_use_by_another_up_is_refused(tmp_path: Path, capsys) -> No
     assert sorted(p.name for p in run_dir.iterdir()) == [".up.lock"]
 
 
-def test_a_run_dir_with_a_service_started_by_hand_is_refused(tmp_path: Path, capsys) -> None:
+@pytest.mark.parametrize("owner", ["learner", "simulator-3"])
+@pytest.mark.parametrize("fresh", [[], ["--fresh"]])
+def test_a_run_dir_with_a_service_started_by_hand_is_refused(
+    tmp_path: Path, capsys, owner, fresh
+) -> None:
     run_dir = (tmp_path / "run").resolve()
-    with RunLock(run_dir, "learner"):
-        assert up.main(["--run-dir", str(run_dir), "--preset", "qtable"]) == 2
+    (run_dir / "logs").mkdir(parents=True)
+    (run_dir / "logs" / f"{owner}.log").write_text("its log")
+    with RunLock(run_dir, owner):
+        assert up.main(["--run-dir", str(run_dir), "--preset", "qtable", *fresh]) == 2
     assert capsys.readouterr().err.splitlines()[-1] == (
-        f"trackshift up: {run_dir} is in use by a trackshift learner (pid {os.getpid()}); "
+        f"trackshift up: {run_dir} is in use by a trackshift {owner} (pid {os.getpid()}); "
         "wait for it or choose another --run-dir"
     )
     assert not (run_dir / "config.json").exists()  # nothing started, nothing written
+    assert (run_dir / "logs" / f"{owner}.log").read_text() == "its log"  # nor cleared
+
+
+def test_a_complete_run_is_shown_without_a_lock(tmp_path: Path, capsys) -> None:
+    run_dir = (tmp_path / "run").resolve()
+    run_dir.mkdir()
+    (run_dir / "results.json").write_text("{}")
+    with RunLock(run_dir, "up"), pytest.MonkeyPatch.context() as mp:
+        mp.setattr("services.evaluator.results.results_table", lambda _doc: "the table")
+        assert up.main(["--run-dir", str(run_dir)]) == 0  # read only: another `up` is no bar
+    assert "the table" in capsys.readouterr().out
 
 
 def test_fresh_keeps_the_lock_files_and_counts_them_as_a_runs(tmp_path: Path) -> None:
