@@ -10,10 +10,14 @@ ports) writing ``OUT/<preset>/seed<k>/``. The sweep
   options changed since; ``--fresh`` restores the old behaviour: partial runs are cleared and
   run from scratch (finished runs are still skipped);
 - goes on after a failure, recording the exit code and the tail of the run's log in
-  ``OUT/sweep.json`` (rewritten atomically at every change, so it survives a crash);
+  ``OUT/sweep.json`` (rewritten atomically at every change, so it survives a crash). Each ``up``
+  supervises its run: it restarts a service that crashed or exited early, stops a run without
+  progress for its stall timeout (``[experiment].stall_timeout`` in ``--config``, default
+  300 s; exit 1, a failure here), and refuses a run directory another ``up`` holds (exit 2);
 - shows progress (runs done / failed / running / pending, elapsed time) on stderr;
 - stops cleanly on Ctrl-C or SIGTERM: each ``up`` gets SIGINT, which makes it stop its services
-  in order, and is killed only if it has not exited after a grace period;
+  in order, and is killed only if it has not exited after a grace period; further signals
+  meanwhile are ignored, so they cannot cut that stop short;
 - writes the aggregated report (``trackshift report``) into ``OUT/report/``.
 
 Exit status: 0 when every run is done, 1 when some failed, 2 for bad options, 130 on Ctrl-C.
