@@ -10,10 +10,14 @@ ports) writing ``OUT/<preset>/seed<k>/``. The sweep
   options changed since; ``--fresh`` restores the old behaviour: partial runs are cleared and
   run from scratch (finished runs are still skipped);
 - goes on after a failure, recording the exit code and the tail of the run's log in
-  ``OUT/sweep.json`` (rewritten atomically at every change, so it survives a crash);
+  ``OUT/sweep.json`` (rewritten atomically at every change, so it survives a crash). Each ``up``
+  supervises its run: it restarts a service that crashed or exited early, stops a run without
+  progress for its stall timeout (``[experiment].stall_timeout`` in ``--config``, default
+  300 s; exit 1, a failure here), and refuses a run directory another ``up`` holds (exit 2);
 - shows progress (runs done / failed / running / pending, elapsed time) on stderr;
 - stops cleanly on Ctrl-C or SIGTERM: each ``up`` gets SIGINT, which makes it stop its services
-  in order, and is killed only if it has not exited after a grace period;
+  in order, and is killed only if it has not exited after a grace period; further signals
+  meanwhile are ignored, so they cannot cut that stop short;
 - writes the aggregated report (``trackshift report``) into ``OUT/report/``.
 
 Exit status: 0 when every run is done, 1 when some failed, 2 for bad options, 130 on Ctrl-C.
@@ -36,7 +40,7 @@ from pathlib import Path
 from typing import IO, Any
 
 from services.common.config_file import MAX_SEED, MAX_STEPS
-from services.common.runtime import atomic_write_json
+from services.common.runtime import STOP_SIGNALS, atomic_write_json, interrupt_once
 
 SCHEMA = "trackshift.sweep/1"
 MAX_JOBS = 256
@@ -352,20 +356,19 @@ class Sweep:
 
 @contextlib.contextmanager
 def _sigterm_as_interrupt() -> Iterator[None]:
-    """SIGTERM takes the Ctrl-C path, so the children are stopped, not orphaned."""
-
-    def handler(_signum: int, _frame: object) -> None:
-        raise KeyboardInterrupt
-
+    """SIGTERM takes the Ctrl-C path, so the children are stopped, not orphaned; and only the
+    first signal does: a second one while the children stop is ignored, so it cannot cut their
+    stop short (``interrupt_once``)."""
     try:
-        previous = signal.signal(signal.SIGTERM, handler)
+        previous = {sig: signal.signal(sig, interrupt_once) for sig in STOP_SIGNALS}
     except ValueError:  # not the main thread: leave signals alone
         yield
         return
     try:
         yield
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
 
 
 def build_parser() -> argparse.ArgumentParser:

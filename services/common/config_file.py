@@ -24,7 +24,7 @@ SECTIONS = ("experiment", "world", "learner", "schedules", "evaluator")
 
 EXPERIMENT_KEYS = (
     "run_id", "preset", "seed", "schedule", "train_steps", "eval_steps", "world", "realtime",
-    "resend_after", "checkpoint_every", "train_envs", "sim_processes",
+    "resend_after", "checkpoint_every", "train_envs", "sim_processes", "stall_timeout",
 )  # fmt: skip
 """The keys of ``[experiment]``; anything else is refused (a typo would otherwise be ignored)."""
 EVALUATOR_KEYS = ("matrix", "curve_steps", "record")
@@ -144,6 +144,29 @@ def checkpoint_every(doc: Mapping[str, Any]) -> int:
     """
     value = section(doc, "experiment").get("checkpoint_every", CHECKPOINT_EVERY)
     return integer(value, "[experiment].checkpoint_every", 1, MAX_STEPS)
+
+
+STALL_TIMEOUT = 300.0
+"""Default seconds without progress after which ``trackshift up`` stops a run
+(``[experiment].stall_timeout``; 0 disables the watchdog)."""
+
+
+def stall_timeout(doc: Mapping[str, Any]) -> float:
+    """Seconds without progress before ``trackshift up`` stops the run (0: never). How a run is
+    watched, not what it computes: a resumed run may change it.
+
+    :raises ConfigError: not a number >= 0.
+    """
+    value = section(doc, "experiment").get("stall_timeout", STALL_TIMEOUT)
+    if (
+        not isinstance(value, int | float)
+        or isinstance(value, bool)
+        or not 0 <= value < float("inf")
+    ):
+        raise ConfigError(
+            f"[experiment].stall_timeout: seconds >= 0 (0 disables the watchdog), got {value!r}"
+        )
+    return float(value)
 
 
 def seed_of(doc: Mapping[str, Any]) -> int:
