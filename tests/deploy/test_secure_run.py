@@ -14,6 +14,7 @@ from typing import Any
 
 import pytest
 
+from services.common import statefile
 from tests.deploy.helpers import REPO
 from tests.deploy.secure import SERVICES, SecureRouter
 
@@ -105,7 +106,7 @@ def test_a_learner_killed_in_a_secured_run_resumes_to_the_uninterrupted_results(
     try:
         for name in SERVICES:
             procs[name] = _service(secure_router, tmp_path, name, experiment, run_dir)
-        checkpoint = run_dir / "checkpoints" / "learner.pt"
+        checkpoint = run_dir / statefile.LEARNER_FILE
         actions = run_dir / "state" / "sim-actions.log"
         deadline = time.monotonic() + 240  # a liveness guard; the test's timeout bounds it too
 

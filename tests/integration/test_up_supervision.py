@@ -18,6 +18,7 @@ import pytest
 
 from protocol.keys import Keys
 from protocol.session import free_tcp_endpoint, open_session, publisher, zenoh_config
+from services.common import statefile
 from services.common.config_file import ConfigError
 from services.common.runlock import RunLock, lock_path, probe
 from tests.integration.conftest import ROOT
@@ -245,7 +246,7 @@ def start_up(tmp_path: Path, procs: list[subprocess.Popen[str]], *extra: str) ->
 def learner_pid_after_checkpoint(run_dir: Path, proc: subprocess.Popen[str]) -> int:
     """The learner's pid once it has written its first checkpoint (it then resumes from it)."""
     deadline = time.monotonic() + 240
-    while not (run_dir / "checkpoints" / "learner.pt").exists():
+    while not (run_dir / statefile.LEARNER_FILE).exists():
         assert proc.poll() is None and time.monotonic() < deadline, "no learner checkpoint"
         time.sleep(0.1)
     log = (run_dir / "logs" / "learner.log").read_text()
