@@ -1,9 +1,9 @@
 """What every service can know of the training schedule before the run starts.
 
-The simulator owns the schedule (``services.simulator.settings``); the learner and the evaluator
-resolve the same experiment document the same way, so that a message contradicting the schedule
-(a sub-task event, a policy announcement, a ``RunDone`` before the end) is refused, not believed.
-Pure logic.
+The learner and the evaluator resolve the experiment document's schedule as the simulator does
+(``services.common.schedule``), so that a message contradicting it (a sub-task event, a policy
+announcement, a ``RunDone`` before the end) is refused, not believed. Whether its tracks and
+overrides make worlds is the simulator's check, not needed here. Pure logic.
 """
 
 from __future__ import annotations
@@ -11,6 +11,9 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
+
+from services.common.config_file import train_envs
+from services.common.schedule import env_schedule, experiment_schedule
 
 
 @dataclass(frozen=True)
@@ -57,13 +60,12 @@ class ScheduleFacts:
 def schedule_facts(doc: Mapping[str, Any]) -> ScheduleFacts:
     """The schedule of an experiment document, resolved as the simulator resolves it.
 
-    :raises ConfigError: the simulator's part of the document is wrong (field named).
+    :raises ConfigError: the schedule's structure or ``[experiment].train_envs`` is wrong
+        (field named).
     """
-    from services.simulator.settings import resolve  # the simulator owns schedules
-
-    sim = resolve(dict(doc))
+    n_envs = train_envs(doc)
     subtasks = tuple(
         ExpectedSubtask(sub.track, sub.steps, sub.to_data().get("overrides", {}))
-        for sub in sim.env_schedule().subtasks
+        for sub in env_schedule(experiment_schedule(doc), n_envs)
     )
-    return ScheduleFacts(subtasks, sim.train_envs)
+    return ScheduleFacts(subtasks, n_envs)

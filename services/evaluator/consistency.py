@@ -12,6 +12,7 @@ from collections.abc import Mapping
 
 from protocol.keys import TRAIN_ENV
 from protocol.messages import PolicyAnnounce, PolicySnapshot, SubtaskEvent
+from services.common.schedule import plain
 from services.common.schedule_facts import ScheduleFacts
 from services.evaluator.plan import Cell
 
@@ -40,18 +41,11 @@ def check_event(facts: ScheduleFacts, event: SubtaskEvent) -> str | None:
         return f"sub-task {index} track {event.track!r}, expected {sub.track!r}"
     if event.steps != sub.steps:
         return f"sub-task {index} steps {event.steps}, expected {sub.steps}"
-    if not _same(event.overrides, sub.overrides):
+    if plain(event.overrides) != plain(sub.overrides):
         return f"sub-task {index} overrides {event.overrides!r}, expected {sub.overrides!r}"
     if event.at_step != at:
         return f"{event.kind} of sub-task {index} at step {event.at_step}, expected {at}"
     return None
-
-
-def _same(got: Mapping[str, object], want: Mapping[str, object]) -> bool:
-    def norm(v: object) -> object:
-        return list(v) if isinstance(v, tuple) else v
-
-    return {k: norm(v) for k, v in got.items()} == {k: norm(v) for k, v in want.items()}
 
 
 def check_announce(

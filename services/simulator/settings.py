@@ -10,18 +10,21 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 from services.common.config_file import (
-    MAX_STEPS,
-    SCHEDULE_KEYS,
     ConfigError,
-    check_keys,
     checkpoint_every,
-    integer,
     section,
     seed_of,
     sim_processes,
     train_envs,
 )
-from services.simulator.schedule import Schedule, SubTask, named_schedule, parse_schedule
+from services.common.schedule import (
+    Schedule,
+    SubTask,
+    env_schedule,
+    experiment_schedule,
+    user_schedules,
+)
+from services.simulator.schedule import normalise, validate
 from services.simulator.world import WorldConfig, apply_overrides, named_world
 
 
@@ -55,25 +58,12 @@ class SimSettings:
     evaluator's envs (the control queryable); the others serve only their training envs."""
 
     def env_schedule(self) -> Schedule:
-        """The schedule each training env runs: every sub-task for ``steps // train_envs``
-        steps, so the envs together train about the schedule's steps (the schedule itself
-        for one env)."""
-        if self.train_envs == 1:
-            return self.schedule
-        subtasks = tuple(
-            replace(sub, steps=env_steps(sub.steps, self.train_envs))
-            for sub in self.schedule.subtasks
-        )
-        return Schedule(self.schedule.name, subtasks)
+        """The schedule each training env runs (``services.common.schedule.env_schedule``)."""
+        return env_schedule(self.schedule, self.train_envs)
 
     def shard_envs(self) -> list[int]:
         """Indices of the training envs this shard serves (``i % sim_processes == shard``)."""
         return [i for i in range(self.train_envs) if i % self.sim_processes == self.shard]
-
-
-def env_steps(steps: int, envs: int) -> int:
-    """Steps of one sub-task in each of ``envs`` training envs: ``steps // envs``."""
-    return steps // envs
 
 
 def resolve(doc: dict[str, Any]) -> SimSettings:
@@ -92,11 +82,7 @@ def resolve(doc: dict[str, Any]) -> SimSettings:
         world = apply_overrides(named, section(doc, "world"))
     except (ValueError, TypeError, KeyError) as exc:
         raise ConfigError(f"[world]: {exc}") from exc
-    schedule = _schedule(doc, exp.get("schedule", "paper"))
-    train_steps = exp.get("train_steps")
-    if train_steps is not None:
-        integer(train_steps, "[experiment].train_steps", 1, MAX_STEPS)
-        schedule = schedule.with_steps(train_steps)
+    schedule = _schedule(doc)
     realtime = exp.get("realtime", False)
     if not isinstance(realtime, bool):
         raise ConfigError(f"[experiment].realtime: must be true or false, got {realtime!r}")
@@ -112,13 +98,6 @@ def resolve(doc: dict[str, Any]) -> SimSettings:
     every = checkpoint_every(doc)
     n_envs = train_envs(doc)
     n_procs = sim_processes(doc)
-    for i, sub in enumerate(schedule.subtasks):
-        if env_steps(sub.steps, n_envs) < 1:
-            raise ConfigError(
-                f"[experiment].train_envs: {n_envs} envs leave sub-task {i} ({sub.track}) "
-                f"less than one step each (its steps {sub.steps}, from [experiment].train_steps "
-                "or the schedule, are divided among the envs)"
-            )
     return SimSettings(
         seed, str(world_name), world, schedule, realtime, float(resend), every, n_envs, n_procs
     )
@@ -141,35 +120,20 @@ def with_shard(settings: SimSettings, shard: int) -> SimSettings:
     return replace(settings, shard=shard)
 
 
-def _user_schedules(doc: dict[str, Any]) -> dict[str, Schedule]:
-    """Every ``[schedules.NAME]`` of the file, parsed: a broken one is refused even when unused."""
-    out = {}
-    for name, entry in section(doc, "schedules").items():
-        where = f"[schedules.{name}]"
-        if isinstance(entry, dict):
-            check_keys(entry, where, SCHEDULE_KEYS)
-            if "subtasks" not in entry:
-                raise ConfigError(f"{where}.subtasks: missing (a list of sub-tasks)")
-            entry = entry["subtasks"]
+def _schedule(doc: dict[str, Any]) -> Schedule:
+    """The document's schedule (its structure: ``experiment_schedule``), its tracks and
+    overrides checked against the world, every ``[schedules.NAME]`` too, even when unused."""
+    schedule = experiment_schedule(doc)
+    for name, user in user_schedules(doc).items():
         try:
-            out[name] = parse_schedule(entry)
+            validate(user)
         except (ValueError, TypeError, KeyError) as exc:
-            raise ConfigError(f"{where}: {exc}") from exc
-    return out
-
-
-def _schedule(doc: dict[str, Any], spec: Any) -> Schedule:
-    user = _user_schedules(doc)
+            raise ConfigError(f"[schedules.{name}]: {exc}") from exc
     try:
-        if isinstance(spec, list | dict):
-            return parse_schedule(spec)
-        if isinstance(spec, str) and spec in user:
-            return user[spec]
-        if isinstance(spec, str):
-            return named_schedule(spec)
+        validate(schedule)
+        return normalise(schedule)
     except (ValueError, TypeError, KeyError) as exc:
         raise ConfigError(f"[experiment].schedule: {exc}") from exc
-    raise ConfigError(f"[experiment].schedule: a name or a list of sub-tasks, got {spec!r}")
 
 
 def world_for(base: WorldConfig, subtask: SubTask) -> WorldConfig:

@@ -1,18 +1,17 @@
-"""World configs, overrides and sub-task schedules."""
+"""World configs, overrides, and the simulator's checks of a schedule's tracks and overrides."""
 
 from __future__ import annotations
 
-import json
-
 import pytest
 
-from services.simulator.schedule import (
+from services.common.schedule import (
+    SCHEDULE_NAMES,
     Schedule,
     SubTask,
     named_schedule,
     parse_schedule,
-    with_steps,
 )
+from services.simulator.schedule import normalise, validate
 from services.simulator.world import WorldConfig, apply_overrides, named_world
 
 
@@ -49,64 +48,43 @@ def test_overrides_validate() -> None:
             apply_overrides(w, bad)
 
 
-def test_named_schedules() -> None:
-    paper = named_schedule("paper")
-    assert [(t.track, t.steps, t.overrides) for t in paper] == [
-        ("straight", 50_000, {}),
-        ("zero", 50_000, {}),
-        ("slalom", 50_000, {}),
-    ]
-    appearance = named_schedule("appearance")
-    assert [t.track for t in appearance] == ["straight"] * 3
-    assert [t.overrides["scene"] for t in appearance] == ["default", "blue_grey", "inverted"]
-    crossed = named_schedule("crossed")
-    assert [t.overrides for t in crossed] == [
-        {},
-        {"motor_gains": (1.0, 0.5)},
-        {"crossed_wheels": True},
-    ]
-    with pytest.raises(ValueError, match="known schedules: paper, appearance, crossed"):
-        named_schedule("mine")
-
-
-@pytest.mark.parametrize("name", ["paper", "appearance", "crossed"])
-def test_round_trip_through_plain_data(name: str) -> None:
+@pytest.mark.parametrize("name", SCHEDULE_NAMES)
+def test_named_schedules_pass_the_world_checks_unchanged(name: str) -> None:
     schedule = named_schedule(name)
-    data = json.loads(json.dumps(schedule.to_data()))
-    assert parse_schedule(data) == schedule
+    validate(schedule)
+    assert normalise(schedule) == schedule
 
 
-def test_parse_forms_and_with_steps() -> None:
-    assert parse_schedule("paper") == named_schedule("paper")
-    short = parse_schedule({"name": "paper", "steps": 300})
-    assert [t.steps for t in short] == [300] * 3 and short.total_steps == 900
-    assert with_steps(named_schedule("crossed"), 7) == named_schedule("crossed").with_steps(7)
-    custom = parse_schedule(
-        [{"track": "zero", "steps": 10, "overrides": {"scene": "red_beige"}}, {"track": "slalom"}]
-    )
-    assert custom.name == "custom" and len(custom) == 2 and custom[1].steps == 50_000
+def test_overrides_are_normalised_to_the_worlds_values_as_plain_data() -> None:
+    given = parse_schedule(
+        [{"track": "zero", "steps": 5,
+          "overrides": {"motor_gains": [1, 0.5], "camera_noise": 8, "latency_steps": 2}}]
+    )  # fmt: skip
+    got = normalise(given).subtasks[0].overrides
+    assert got == {"motor_gains": [1.0, 0.5], "camera_noise": 8.0, "latency_steps": 2}
+    assert type(got["motor_gains"]) is list and type(got["camera_noise"]) is float
+    assert given.subtasks[0].overrides["camera_noise"] == 8  # the parsed schedule keeps its data
 
 
 @pytest.mark.parametrize(
     ("data", "match"),
     [
         ([{"track": "moon", "steps": 1}], "unknown track 'moon'; known tracks: slalom, straight"),
-        ([{"track": "zero", "steps": 0}], "steps"),
         ([{"track": "zero", "overrides": {"scene": "neon"}}], "known scenes"),
         ([{"track": "zero", "overrides": {"fog": 1}}], "known: latency_steps"),
-        ([{"track": "zero", "speed": 1}], "unknown field"),
-        ([{"steps": 3}], "missing field 'track'"),
+        ([{"track": "zero", "overrides": {"motor_gains": [1]}}], "motor_gains"),
         ([{"track": "/nowhere/track.json", "steps": 3}], "does not exist"),
-        ([], "no sub-tasks"),
-        ({"name": "paper", "steps": -5}, r"an integer in 1\.\.1000000000"),
-        (42, "expected a name"),
     ],
 )
-def test_bad_schedules_are_refused(data: object, match: str) -> None:
-    with pytest.raises(ValueError, match=match):
-        parse_schedule(data)
+def test_unknown_tracks_and_bad_overrides_are_the_worlds_to_refuse(
+    data: object, match: str
+) -> None:
+    schedule = parse_schedule(data)  # structure is fine
+    with pytest.raises(ValueError, match=rf"schedule 'custom' sub-task 0: .*{match}"):
+        validate(schedule)
 
 
-def test_schedule_constructor_validates() -> None:
+def test_an_unknown_track_is_refused_only_by_the_world_check() -> None:
+    schedule = Schedule("x", (SubTask("moon", 5),))
     with pytest.raises(ValueError, match="known tracks"):
-        Schedule("x", (SubTask("moon", 5),))
+        validate(schedule)
