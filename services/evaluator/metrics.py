@@ -1,4 +1,4 @@
-"""The study's metrics, accumulated from frames (SPEC, "The metrics").
+"""The study's metrics, accumulated from frames (docs/METRICS.md, "The paper's metrics").
 
 - ``sum_reward``: Sigma_t, the sum of all rewards of a phase (the paper's tables sum them);
 - ``episodes``: episodes begun in the phase (the last may be cut by the phase's end);

@@ -1,10 +1,10 @@
 """The downward camera: 5 x 100 RGB pixels sampled from the floor at the robot's pose.
 
-Geometry (SPEC): the camera looks straight down, its centre :data:`CAMERA_AHEAD` (4 cm) ahead of the
-wheel axle; the footprint is 100 x 5 pixels of :data:`PIXEL_SIZE` (1.14 mm), 11.4 cm wide and
-5.7 mm tall. Column 0 is the robot's far left, column 99 its far right (as the robot sees them);
-row 0 is the farthest ahead. Column j spans [j, j + 1) in image coordinates, so the camera's
-optical axis lies at u = 50.
+Geometry (docs/WORLD.md, "Coordinates and conventions"): the camera looks straight down, its centre
+:data:`CAMERA_AHEAD` (4 cm) ahead of the wheel axle; the footprint is 100 x 5 pixels of
+:data:`PIXEL_SIZE` (1.14 mm), 11.4 cm wide and 5.7 mm tall. Column 0 is the robot's far left, column
+99 its far right (as the robot sees them); row 0 is the farthest ahead. Column j spans [j, j + 1) in
+image coordinates, so the camera's optical axis lies at u = 50.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from services.simulator.scenes import GREY_WEIGHTS, Scene
 from services.simulator.tracks import CAMERA_AHEAD
 
 WIDTH = 100
-"""Image width in pixels (W in SPEC's reward)."""
+"""Image width in pixels (W in the paper's reward, Eq. "reward")."""
 HEIGHT = 5
 """Image height in pixels."""
 PIXEL_SIZE = 0.00114
@@ -133,7 +133,7 @@ def column_profile(image: NDArray[np.uint8]) -> NDArray[np.float32]:
 
 
 def detect_left_edge(image: NDArray[np.uint8], scene: Scene) -> float | None:
-    """SPEC's deviation d: the line's left edge, found on the image itself.
+    """The paper's deviation d: the line's left edge, found on the image itself.
 
     The column means are compared with the scene's fixed threshold (with its polarity); d is the
     first floor-to-line transition from the left, placed sub-pixel by linear interpolation of the

@@ -1,11 +1,11 @@
 """Hand controllers: baselines that drive the robot from the measured deviation alone.
 
-They use only the SPEC's 9 actions (action 0, no movement, is never used) and are called with
-the normalised deviation e = (d - W/2) / (W/2) of each frame: e > 0 means the line's left edge is
-right of the image centre, so the robot turns right. The simulator's tests use them to show every
-scene and setting can be held (``tests/simulator``), ``bench/learnability.py`` as the bar a
-learner is measured against. ``MIRROR`` maps an action to the one with left and right swapped,
-the right action for the ``crossed_wheels`` setting.
+They use only the paper's 9 actions of ``protocol.actions`` (action 0, no movement, is never used)
+and are called with the normalised deviation e = (d - W/2) / (W/2) of each frame: e > 0 means the
+line's left edge is right of the image centre, so the robot turns right. The simulator's tests use
+them to show every scene and setting can be held (``tests/simulator``), ``bench/learnability.py`` as
+the bar a learner is measured against. ``MIRROR`` maps an action to the one with left and right
+swapped, the right action for the ``crossed_wheels`` setting.
 """
 
 from __future__ import annotations

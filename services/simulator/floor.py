@@ -3,9 +3,10 @@
 The mask is single-channel uint8 at :data:`RESOLUTION` (1 mm per pixel): 255 where a floor pixel is
 fully covered by the line, 0 where it is bare, partial values on the edges. Coverage comes from the
 DISTANCE of the pixel centre to the centre curve (a box filter across the edge), not from a thick
-polyline: SPEC measured ``cv2.polylines(thickness=25, LINE_AA)`` to draw about 27.4 px and shift d
-by about 1 px. Only the track's bounding box plus a margin is stored (the 40 m straight is 9 MB, the
-slalom 29 MB); floors are cached per process since tracks are shared by environment instances.
+polyline: ``cv2.polylines(thickness=25, LINE_AA)`` was measured to draw about 27.4 px and shift d by
+about 1 px (docs/WORLD.md, "The floor and the camera"). Only the track's bounding box plus a margin
+is stored (the 40 m straight is 9 MB, the slalom 29 MB); floors are cached per process since tracks
+are shared by environment instances.
 """
 
 from __future__ import annotations

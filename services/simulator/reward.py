@@ -1,4 +1,4 @@
-"""SPEC's reward on the measured deviation d.
+"""The paper's reward on the measured deviation d.
 
 r = 0.5 - |(d - W/2) / (W/2)| in [-0.5, 0.5]; -1.0 when no edge is found (terminal) and for the
 no-movement action (not terminal). Paper, Eq. "reward".

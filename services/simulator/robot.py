@@ -1,7 +1,7 @@
 """The Pololu 3pi replica in pymunk: a differential-drive disc on the floor plane.
 
 SI units, top-down plane, no gravity. The chassis is a disc of 9.5 cm diameter and 135 g (the 3pi
-is round; SPEC's "9.5 x 9.5 cm" is its bounding box), wheels 9 cm apart.
+is round; the paper's Tab. "robot" gives "9.5 x 9.5 cm", its bounding box), wheels 9 cm apart.
 
 How it is driven: a DYNAMIC body whose linear and angular velocity are set from the wheel speeds
 at every physics substep, then ``space.step``. A kinematic body would be simpler but pymunk never

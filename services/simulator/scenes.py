@@ -1,9 +1,9 @@
 """Scenes: what the camera sees of the line and the floor.
 
 A scene colours the line-coverage image (0 = floor, 1 = line) and says how to find the line in the
-grey image: its polarity and a fixed threshold. SPEC keeps d the line's LEFT edge in every scene,
+grey image: its polarity and a fixed threshold. d stays the line's LEFT edge in every scene,
 detected with the scene's polarity, so that one pose gives the same d and reward in every scene;
-only what the learner sees changes (SPEC "Scenes", issue "continual shifts").
+only what the learner sees changes (docs/WORLD.md, "Scenes").
 """
 
 from __future__ import annotations

@@ -1,10 +1,10 @@
 """Sub-task schedules: an ordered list of (track, training steps, world overrides).
 
-``paper`` is the study's schedule (straight -> zero -> slalom, 50,000 steps each, default scene).
-SPEC measured that it teaches one skill (a curve looks like drift to a 5.7 mm tall camera), so two
-more schedules change what the same image asks for (issue "continual shifts"): ``appearance``
-changes the scene, ``crossed`` the motors. Schedules are data: ``parse_schedule`` reads plain
-dicts and lists from a config file and ``Schedule.to_data`` writes them back.
+``paper`` is the study's schedule (straight -> zero -> slalom, 50,000 steps each, default scene). It
+teaches one skill (a curve looks like drift to a 5.7 mm tall camera; docs/WORLD.md, "What the
+paper's schedule tests: one skill"), so two more schedules change what the same image asks for:
+``appearance`` changes the scene, ``crossed`` the motors. Schedules are data: ``parse_schedule``
+reads plain dicts and lists from a config file and ``Schedule.to_data`` writes them back.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ from services.simulator.world import apply_overrides, named_world
 PAPER_STEPS = 50_000
 """Training steps per sub-task in the paper."""
 SHIFT_STEPS = 30_000
-"""Steps per sub-task of the continual-shift schedules (what SPEC's measurements used)."""
+"""Steps per sub-task of the continual-shift schedules (as in the measurements of docs/WORLD.md)."""
 
 
 @dataclass(frozen=True)

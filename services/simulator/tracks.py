@@ -10,11 +10,12 @@ holds either a list of ``segments`` (straights and circular arcs, optionally rep
                   {"type": "arc", "radius": 1.0, "angle_deg": 180, "direction": "left"},
                   {"repeat": 2, "segments": [...]}]}
 
-The start pose of the robot is derived, not stored: SPEC defines d as the pixel column of the
-line's LEFT edge and gives the maximum reward at d = W/2 = 50, so a robot that is "on the line"
-in the reward's sense has its camera centre on the line's left edge. The start pose therefore puts
-the camera centre (4 cm ahead of the axle) on the left edge of the line at ``start_s`` metres along
-the track, heading along the track: the first frame shows d = 50 and reward 0.5.
+The start pose of the robot is derived, not stored: the paper defines d as the pixel column of the
+line's LEFT edge and gives the maximum reward at d = W/2 = 50 (Eq. "reward"), so a robot that is "on
+the line" in the reward's sense has its camera centre on the line's left edge. The start pose
+therefore puts the camera centre (4 cm ahead of the axle) on the left edge of the line at
+``start_s`` metres along the track, heading along the track: the first frame shows d = 50 and reward
+0.5.
 """
 
 from __future__ import annotations
@@ -39,13 +40,13 @@ TRACK_PATH_ENV = "TRACKSHIFT_TRACK_PATH"
 """Environment variable: extra track directories, separated by ``os.pathsep``."""
 
 DEFAULT_WIDTH = 0.025
-"""Line width in metres (SPEC: 2.5 cm, the successor code's 0.025 m road)."""
+"""Line width in metres (2.5 cm: the 0.025 m road of the group's later code; docs/WORLD.md)."""
 
 SAMPLE_SPACING = 0.005
 """Spacing of the dense centre polyline in metres: the chord error of a 1 m arc is 3 micrometres."""
 
 CAMERA_AHEAD = 0.04
-"""Camera centre ahead of the wheel axle in metres (SPEC). Used here to derive the start pose."""
+"""Camera centre ahead of the wheel axle in metres (docs/WORLD.md); gives the start pose."""
 
 CLOSE_TOLERANCE = 0.002
 """A closed track's end must meet its start within this many metres."""

@@ -1,9 +1,9 @@
 """World fidelity: the knobs that make the simulated robot as hard to drive as the study's.
 
-SPEC "World fidelity": a world with instant wheels and no latency is nearly trivial (a 33-state
-Q-table reaches ~94% of the maximum reward on every track), which would make a continual-learning
-study meaningless. Each knob below has "off" meaning the ideal world; ``named_world("ideal")`` has
-all of them off.
+docs/WORLD.md, "World fidelity": a world with instant wheels and no latency is nearly trivial (a
+33-state Q-table reaches ~94% of the maximum reward on every track), which would make a
+continual-learning study meaningless. Each knob below has "off" meaning the ideal world;
+``named_world("ideal")`` has all of them off.
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ CONTROL_PERIOD = 0.2
 
 @dataclass(frozen=True)
 class WorldConfig:
-    """How the simulated world behaves. Defaults are SPEC's ``default`` world."""
+    """How the simulated world behaves. Defaults are the ``default`` world of docs/WORLD.md."""
 
     latency_steps: int = 1
     """Actuation latency in control steps: the command chosen from frame t reaches the wheels this
@@ -52,7 +52,7 @@ class WorldConfig:
     0.5). Applied after ``crossed_wheels``."""
     crossed_wheels: bool = False
     """Left and right motor wires swapped: the same image needs the mirrored action (a sub-task
-    shift from the issue on continual shifts)."""
+    shift that changes what the image calls for, docs/WORLD.md "Schedules")."""
     scene: str = "default"
     """Name of the scene (line and floor colours, polarity): see ``scenes.SCENES``."""
 
@@ -69,7 +69,7 @@ FIELDS: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(WorldConfig))
 
 
 def named_world(name: str) -> WorldConfig:
-    """A named world: ``default`` (SPEC's fidelity knobs) or ``ideal`` (all knobs off).
+    """A named world: ``default`` (docs/WORLD.md's fidelity knobs) or ``ideal`` (all knobs off).
 
     :param name: world name
     :raises ValueError: unknown name, listing the known ones
