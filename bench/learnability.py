@@ -1,23 +1,23 @@
 """Benchmark (not a test): is the world learnable, and how hard is it? Prints one JSON object.
 
-For each track and world: train the 33-state Q-table (preset ``qtable``, SPEC "The learners") in
-process for ``--steps`` (one sub-task: epsilon starts at 1 and decays), freeze it, and run the
-greedy policy for ``--eval-steps`` on a fresh simulation; then run three hand controllers on the
-same evaluation simulation (same seed): slow bang-bang, slow proportional over the 9 actions (the
-controller of the simulator tests) and a proportional-derivative one. Reported: reward per step,
-its fraction of the maximum 0.5, line losses (terminations), truncations (an open track's end
-reached) and episodes. SPEC's reference (default world, r = 1 m, 50,000 steps): the Q-table
-trains at 0.16-0.23 reward per step and loses the line 600-1,100 times; hand controllers hold
-every track, PD about 0.45 (89%); in the ideal world the Q-table reaches about 0.47 (94%).
+For each track and world: train the 33-state Q-table (preset ``qtable``, docs/METHODS.md) in process
+for ``--steps`` (one sub-task: epsilon starts at 1 and decays), freeze it, and run the greedy policy
+for ``--eval-steps`` on a fresh simulation; then run three hand controllers on the same evaluation
+simulation (same seed): slow bang-bang, slow proportional over the 9 actions (the controller of the
+simulator tests) and a proportional-derivative one. Reported: reward per step, its fraction of the
+maximum 0.5, line losses (terminations), truncations (an open track's end reached) and episodes. The
+reference build's figures (docs/WORLD.md; default world, r = 1 m, 50,000 steps): the Q-table trains
+at 0.16-0.23 reward per step and loses the line 600-1,100 times; hand controllers hold every track,
+PD about 0.45 (89%); in the ideal world the Q-table reaches about 0.47 (94%).
 
     .venv/bin/python bench/learnability.py                 # 50,000 training steps
     .venv/bin/python bench/learnability.py --quick         # 5,000
     .venv/bin/python bench/learnability.py --tracks zero --worlds default lag_only --seeds 1 2
 
-Worlds are the simulator's named worlds (``default``, ``ideal``) plus bench-only ones that test
-SPEC's claim that latency alone or lag alone leaves the Q-table above 0.44: ``latency_only`` and
-``lag_only`` (the ideal world with the default's latency, resp. motor lag), ``no_lag`` and
-``no_latency`` (the default world without its motor lag, resp. latency).
+Worlds are the simulator's named worlds (``default``, ``ideal``) plus bench-only ones that test the
+reference build's finding that latency alone or lag alone leaves the Q-table above 0.44:
+``latency_only`` and ``lag_only`` (the ideal world with the default's latency, resp. motor lag),
+``no_lag`` and ``no_latency`` (the default world without its motor lag, resp. latency).
 """
 
 from __future__ import annotations
@@ -61,7 +61,7 @@ BENCH_WORLDS: dict[str, Callable[[], WorldConfig]] = {
 }
 """World name -> builder. Bench-only: ``latency_only`` / ``lag_only`` put one of the default's two
 knobs on the ideal world; ``no_latency`` / ``no_lag`` take one off the default (noise and bias
-stay), the two readings of SPEC's "latency alone or lag alone"."""
+stay), the two readings of "latency alone or lag alone"."""
 
 
 # -- running --------------------------------------------------------------------------------

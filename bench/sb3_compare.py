@@ -2,11 +2,11 @@
 
 The env is ``trackshift/LineFollower-v0`` on the straight track; its raw (5, 100, 3) RGB observation
 is turned into the deep learners' state, 3 stacked grayscale frames (3, 5, 100) uint8, with the
-learner's own luma (``FrameStack.gray``). The Q-network is the SPEC's CNN: trackshift's
-``QNetwork.features`` as SB3's features extractor and ``net_arch=[100, 100]``, 48,613 parameters
-(checked). Settings as the dqn-er preset: plain SGD lr 1e-2, gamma 0.75, Huber loss, batch 16,
-buffer 10,000, one gradient step per env step, target copy every 500 steps, one torch thread.
-Needs the ``bench`` extra (``pip install -e '.[bench]'``).
+learner's own luma (``FrameStack.gray``). The Q-network is the paper's CNN (docs/METHODS.md):
+trackshift's ``QNetwork.features`` as SB3's features extractor and ``net_arch=[100, 100]``, 48,613
+parameters (checked). Settings as the dqn-er preset: plain SGD lr 1e-2, gamma 0.75, Huber loss,
+batch 16, buffer 10,000, one gradient step per env step, target copy every 500 steps, one torch
+thread. Needs the ``bench`` extra (``pip install -e '.[bench]'``).
 
     .venv/bin/python bench/sb3_compare.py [--steps 3000]
 """

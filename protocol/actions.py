@@ -2,7 +2,7 @@
 
 Index ``i`` is the paper's action ``i + 1`` (paper, Tab. "actions"). Indices 0-2 drive straight,
 3-5 turn left (right wheel faster), 6-8 turn right (left wheel faster). Action 0 is "no movement",
-which the reward punishes with -1 (SPEC, "reward").
+which the reward punishes with -1 (the paper, Methods, "Reward").
 """
 
 from __future__ import annotations

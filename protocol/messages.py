@@ -26,13 +26,13 @@ from protocol.errors import ProtocolError
 from protocol.keys import is_valid_id
 
 IMAGE_SHAPE: Final[tuple[int, int, int]] = (5, 100, 3)
-"""Camera image shape: 5 rows x 100 columns x RGB (SPEC, "camera")."""
+"""Camera image shape: 5 rows x 100 columns x RGB (the paper, Methods, "State Space")."""
 
 IMAGE_WIDTH: Final[int] = IMAGE_SHAPE[1]
-"""W: deviation d lies in [0, W] (SPEC, "deviation d")."""
+"""W: deviation d lies in [0, W] (the paper's Eq. "reward")."""
 
 REWARD_MIN: Final[float] = -1.0
-"""Lowest reward: line lost (terminal) or action 1 / no movement (SPEC, "reward")."""
+"""Lowest reward: line lost (terminal) or action 1 / no movement (the paper, Methods, "Reward")."""
 
 REWARD_MAX: Final[float] = 0.5
 """Highest reward: the line's left edge exactly at W/2."""

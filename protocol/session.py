@@ -10,7 +10,7 @@ Why this shape:
   bind ``0.0.0.0`` by default. A router or a multi-host deployment passes its endpoints or a
   json5 file (``--zenoh-config``); our flags override the file.
 - Frames, commands and events must be put with congestion control BLOCK and reliably: the
-  default DROP lost a third of a burst (SPEC, "Zenoh pitfalls"). Use `publisher` or
+  default DROP lost a third of a burst (docs/PROTOCOL.md). Use `publisher` or
   ``session.put(key, payload, **PUT_OPTIONS)``.
 - A client fails at once when no router listens, so `open_session` retries with backoff; a
   listen address another process holds is no such case: `check_listen_free` reports it before

@@ -105,7 +105,7 @@ class LearnerConfig:
     frame_stack: int = 3
     """Frames stacked in the deep learners' state (paper: 3)."""
     huber_delta: float = 1.0
-    """Huber loss threshold (SPEC: 1)."""
+    """Huber loss threshold (1; the paper names only the Huber loss, docs/METHODS.md)."""
     torch_threads: int = 1
     """torch intra-op threads (1: the machine is shared and batch-1 work does not scale)."""
     snapshot_period: int = 0

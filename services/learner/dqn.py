@@ -1,4 +1,4 @@
-"""The deep Q-learning agent: DQN and double DQN on 3 stacked grayscale frames (SPEC "Learners").
+"""The deep Q-learning agent: DQN and double DQN on 3 stacked grayscale frames (docs/METHODS.md).
 
 Reads top to bottom, cleanrl style. Per environment step (``step`` = ``observe`` + ``learn``):
   1. observe: the new frame is pushed onto the frame stack: transition (s, a, r, s', terminal);

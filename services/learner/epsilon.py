@@ -1,4 +1,4 @@
-"""Exploration schedules (SPEC "Exploration"), pluggable by name.
+"""Exploration schedules (docs/METHODS.md, "Agents"), pluggable by name.
 
 The default, ``inverse-task``: at the start of sub-task t (1-based) epsilon = 1/t; after each step
 epsilon <- max(epsilon_min, epsilon x (1 - epsilon_decay)). The paper gives "start 1/t, stop 0.005,

@@ -10,7 +10,7 @@ network and unpickling untrusted bytes runs code.
 
 Greedy choice breaks ties at random with a seeded generator, in training and in evaluation: a
 first-index tie-break picks action 0 (no movement) on a state whose Q-values are all still 0 and
-freezes the robot (SPEC "The learners").
+freezes the robot (docs/METHODS.md, "Agents").
 """
 
 from __future__ import annotations
@@ -64,7 +64,7 @@ class DeviationBins:
     A missing deviation (no edge found) maps to the last bin: it only happens on terminal frames,
     whose next-state value the update never reads.
 
-    :param n: number of bins (the SPEC's 33).
+    :param n: number of bins (the paper's 33).
     """
 
     def __init__(self, n: int = 33) -> None:
@@ -90,7 +90,7 @@ class FrameStack:
     first frame. Grayscale is the integer BT.601 luma (77 R + 150 G + 29 B + 128) >> 8, exact and
     cheap, so a replayed state equals the state the agent saw.
 
-    :param k: frames in the stack (the SPEC's 3).
+    :param k: frames in the stack (the paper's 3).
     """
 
     def __init__(self, k: int = 3) -> None:

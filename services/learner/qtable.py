@@ -1,4 +1,4 @@
-"""The Q-table agent (SPEC "The learners"): 33 deviation bins x 9 actions, numpy and plain Python.
+"""The Q-table agent (docs/METHODS.md): 33 deviation bins x 9 actions, numpy and plain Python.
 
 Watkins:  Q(s,a) <- (1 - a) Q(s,a) + a T Q(s,a)
 Speedy (Azar et al. 2011):

@@ -1,4 +1,4 @@
-"""Camera, deviation on the image, reward: against geometry and SPEC's formula."""
+"""Camera, deviation on the image, reward: against geometry and the paper's formula."""
 
 from __future__ import annotations
 

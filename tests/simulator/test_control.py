@@ -1,7 +1,8 @@
 """Hand controllers using only the 9 actions hold every track, scene and the crossed wheels.
 
-SPEC: simple hand controllers hold every track in the default world; with the scene's polarity
-they hold every scene. If these fail, the world has become harder (or broken), not the learner.
+docs/WORLD.md, "World fidelity": simple hand controllers hold every track in the default world; with
+the scene's polarity they hold every scene. If these fail, the world has become harder (or broken),
+not the learner.
 """
 
 from __future__ import annotations
