@@ -17,8 +17,8 @@ SPEEDY_ALPHAS = ("constant", "azar")
 METHODS = ("none", "er", "gem", "agem", "nsr")
 EPSILON_SCHEDULES = ("inverse-task",)
 LATER_FIELDS: dict[str, Any] = {"act_first": False, "reference_period": 1}
-"""Fields added after checkpoints were first written, with the value that older code behaved as:
-a checkpoint whose config lacks one was made with that value (see :func:`checkpoint_config`)."""
+"""Fields a stored checkpoint's config may lack, each with the value its absence means: a
+checkpoint whose config lacks one was made with that value (see :func:`checkpoint_config`)."""
 
 
 MAX_PERIOD = 10**9
