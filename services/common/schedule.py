@@ -1,8 +1,9 @@
 """Sub-task schedules as data: an ordered list of (track, training steps, world overrides).
 
 ``paper`` is the study's schedule (straight -> zero -> slalom, 50,000 steps each, default scene).
-It teaches one skill (a curve looks like drift to a 5.7 mm tall camera), so two more schedules
-change what the same image asks for: ``appearance`` changes the scene, ``crossed`` the motors.
+It teaches one skill (a curve looks like drift to a 5.7 mm tall camera; docs/WORLD.md, "What the
+paper's schedule tests: one skill"), so two more schedules change what the same image asks for:
+``appearance`` changes the scene, ``crossed`` the motors.
 ``parse_schedule`` reads plain dicts and lists from a config file and ``Schedule.to_data`` writes
 them back; :func:`experiment_schedule` resolves an experiment document's schedule.
 
@@ -31,7 +32,7 @@ from services.common.config_file import (
 PAPER_STEPS = 50_000
 """Training steps per sub-task in the paper."""
 SHIFT_STEPS = 30_000
-"""Steps per sub-task of the continual-shift schedules."""
+"""Steps per sub-task of the continual-shift schedules (as in the measurements of docs/WORLD.md)."""
 
 
 def plain(value: Any) -> Any:

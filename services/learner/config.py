@@ -17,8 +17,8 @@ SPEEDY_ALPHAS = ("constant", "azar")
 METHODS = ("none", "er", "gem", "agem", "nsr")
 EPSILON_SCHEDULES = ("inverse-task",)
 LATER_FIELDS: dict[str, Any] = {"act_first": False, "reference_period": 1}
-"""Fields added after checkpoints were first written, with the value that older code behaved as:
-a checkpoint whose config lacks one was made with that value (see :func:`checkpoint_config`)."""
+"""Fields a stored checkpoint's config may lack, each with the value its absence means: a
+checkpoint whose config lacks one was made with that value (see :func:`checkpoint_config`)."""
 
 
 MAX_PERIOD = 10**9
@@ -105,7 +105,7 @@ class LearnerConfig:
     frame_stack: int = 3
     """Frames stacked in the deep learners' state (paper: 3)."""
     huber_delta: float = 1.0
-    """Huber loss threshold (SPEC: 1)."""
+    """Huber loss threshold (1; the paper names only the Huber loss, docs/METHODS.md)."""
     torch_threads: int = 1
     """torch intra-op threads (1: the machine is shared and batch-1 work does not scale)."""
     snapshot_period: int = 0
