@@ -23,8 +23,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from protocol.messages import Frame
 from services.common.config_file import check_document
 from services.learner.agents import make_agent
-from services.learner.policy import Observation
 from services.learner.settings import resolve as resolve_learner
+from services.policy.observation import Observation
 from services.simulator.floor import floor_for
 from services.simulator.runner import EnvRunner, Phase
 from services.simulator.settings import resolve as resolve_sim

@@ -24,8 +24,9 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from services.learner.agents import make_agent
-from services.learner.policy import GreedyPolicy, Observation
 from services.learner.presets import PRESETS, get_preset
+from services.policy.greedy import GreedyPolicy
+from services.policy.observation import Observation
 from services.simulator.sim import Simulation
 
 

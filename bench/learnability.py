@@ -34,8 +34,9 @@ from typing import Any
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from services.learner.agents import Agent, make_agent
-from services.learner.policy import GreedyPolicy, Observation
 from services.learner.presets import get_preset
+from services.policy.greedy import GreedyPolicy
+from services.policy.observation import Observation
 from services.simulator.controllers import CONTROLLERS, Controller
 from services.simulator.sim import Simulation, StepResult
 from services.simulator.world import WorldConfig, apply_overrides, named_world

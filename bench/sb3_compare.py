@@ -28,8 +28,8 @@ import torch
 from gymnasium import spaces
 
 import services.simulator  # noqa: F401  (registers trackshift/LineFollower-v0)
-from services.learner.network import N_PARAMETERS, QNetwork
-from services.learner.policy import FrameStack
+from services.policy.network import N_PARAMETERS, QNetwork
+from services.policy.observation import FrameStack
 
 LEARNING_STARTS = 100
 

@@ -13,7 +13,7 @@ from services.evaluator.metrics import ActionCounts, EpisodeTracker, PhaseStats
 
 
 class FrozenPolicy(Protocol):
-    """What an evaluation needs of a policy (``services.learner.policy.GreedyPolicy``)."""
+    """What an evaluation needs of a policy (``services.policy.greedy.GreedyPolicy``)."""
 
     def reset(self, obs: Any) -> None: ...
 

@@ -53,7 +53,8 @@ from services.evaluator.plan import Cell, CellResult, EvalPlan
 from services.evaluator.recording import RunRecorder
 from services.evaluator.results import SubtaskResult, build_results, matrix_fields, results_table
 from services.evaluator.settings import EvaluatorSettings, resolve
-from services.learner.policy import GreedyPolicy, Observation
+from services.policy.greedy import GreedyPolicy
+from services.policy.observation import Observation
 
 TRAIN = TRAIN_ENV
 

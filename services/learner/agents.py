@@ -6,7 +6,8 @@ from collections.abc import Sequence
 from typing import Any, Protocol
 
 from services.learner.config import LearnerConfig
-from services.learner.policy import Observation, PolicyData
+from services.policy.observation import Observation
+from services.policy.snapshot import PolicyData
 
 
 class Agent(Protocol):

@@ -15,7 +15,8 @@ def describe(config: LearnerConfig) -> str:
     width = max(len(k) for k in values)
     lines = ["learner config:"] + [f"  {k:<{width}}  {v}" for k, v in values.items()]
     if config.algorithm != "qtable":
-        from services.learner.network import describe_network, make_network
+        from services.learner.training_network import make_network
+        from services.policy.network import describe_network
 
         lines += ["", "network:", describe_network(make_network(0, frames=config.frame_stack))]
     else:

@@ -29,22 +29,17 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from protocol.actions import N_ACTIONS
 from services.learner.config import LearnerConfig
 from services.learner.epsilon import make_schedule
-from services.learner.network import conv_backend, make_network
-from services.learner.policy import (
-    N_ACTIONS,
-    SNAPSHOT_FORMAT,
-    FrameStack,
-    Observation,
-    PolicyData,
-    greedy_action,
-    pack_arrays,
-)
 from services.learner.replay import Batch, Transition, TransitionStore
 from services.learner.resume import check_resume
 from services.learner.rng import generator_state, set_generator_state
 from services.learner.strategies import STRATEGIES
+from services.learner.training_network import conv_backend, make_network
+from services.policy.greedy import greedy_action
+from services.policy.observation import FrameStack, Observation
+from services.policy.snapshot import SNAPSHOT_FORMAT, PolicyData, pack_arrays
 
 
 class DivergenceError(RuntimeError):

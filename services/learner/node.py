@@ -44,8 +44,8 @@ from services.common.runtime import (
 )
 from services.learner.agents import make_agent
 from services.learner.dqn import DivergenceError
-from services.learner.policy import Observation
 from services.learner.settings import LearnerSettings, resolve
+from services.policy.observation import Observation
 
 ENV = TRAIN_ENV
 STATS_PERIOD_S = 0.5

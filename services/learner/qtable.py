@@ -20,19 +20,14 @@ from typing import Any
 
 import numpy as np
 
+from protocol.actions import N_ACTIONS
 from services.learner.config import LearnerConfig
 from services.learner.epsilon import make_schedule
-from services.learner.policy import (
-    N_ACTIONS,
-    SNAPSHOT_FORMAT,
-    DeviationBins,
-    Observation,
-    PolicyData,
-    greedy_action,
-    pack_arrays,
-)
 from services.learner.resume import check_resume
 from services.learner.rng import generator_state, set_generator_state
+from services.policy.greedy import greedy_action
+from services.policy.observation import DeviationBins, Observation
+from services.policy.snapshot import SNAPSHOT_FORMAT, PolicyData, pack_arrays
 
 
 class QTableAgent:

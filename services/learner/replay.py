@@ -14,7 +14,8 @@ from typing import Any, NamedTuple
 import numpy as np
 import torch
 
-from services.learner.policy import IMAGE_SHAPE, N_ACTIONS
+from protocol.actions import N_ACTIONS
+from protocol.messages import IMAGE_SHAPE
 
 FLOAT_MIRROR_MAX = 4096
 """Stores of at most this many slots also keep float32 copies of their states (12 MB for 1,000

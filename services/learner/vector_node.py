@@ -22,8 +22,8 @@ from protocol.messages import Command, Frame
 from protocol.session import publisher
 from services.common import statefile
 from services.learner.node import LearnerNode
-from services.learner.policy import Observation
 from services.learner.rounds import Rounds
+from services.policy.observation import Observation
 
 
 class VectorLearnerNode(LearnerNode):

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from services.learner.policy import Observation
 from services.learner.replay import Transition
+from services.policy.observation import Observation
 
 
 def random_obs(rng: np.random.Generator, deviation: float | None = None) -> Observation:

@@ -24,9 +24,9 @@ from services.learner.config import ConfigError, LearnerConfig
 from services.learner.describe import describe
 from services.learner.dqn import DivergenceError
 from services.learner.node import LearnerNode
-from services.learner.policy import Observation
 from services.learner.presets import get_preset
 from services.learner.settings import LearnerSettings
+from services.policy.observation import Observation
 
 from .helpers import random_obs
 

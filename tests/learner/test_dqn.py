@@ -7,9 +7,10 @@ from torch import nn
 
 from services.learner.agents import make_agent
 from services.learner.dqn import DivergenceError, td_targets
-from services.learner.policy import GreedyPolicy, SnapshotError
 from services.learner.presets import get_preset
 from services.learner.replay import Batch
+from services.policy.greedy import GreedyPolicy
+from services.policy.snapshot import SnapshotError
 
 from .helpers import drive, random_obs
 

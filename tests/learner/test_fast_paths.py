@@ -10,9 +10,9 @@ import torch
 
 from services.learner.agents import make_agent
 from services.learner.dqn import DQNAgent, td_targets
-from services.learner.network import MKLDNN_MIN_BATCH, conv_backend, make_network
 from services.learner.presets import get_preset
 from services.learner.replay import Batch, Source, TransitionStore
+from services.learner.training_network import MKLDNN_MIN_BATCH, conv_backend, make_network
 
 from .helpers import drive, random_obs, random_transition
 

@@ -3,8 +3,9 @@ import pytest
 
 from services.learner.agents import make_agent
 from services.learner.epsilon import InverseTaskDecay
-from services.learner.policy import DeviationBins, GreedyPolicy, Observation
 from services.learner.presets import get_preset
+from services.policy.greedy import GreedyPolicy
+from services.policy.observation import DeviationBins, Observation
 
 IMG = np.zeros((5, 100, 3), dtype=np.uint8)
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from services.learner.agents import make_agent
-from services.learner.policy import Observation
 from services.learner.presets import get_preset
+from services.policy.observation import Observation
 
 IMG = np.zeros((5, 100, 3), np.uint8)
 

@@ -1,15 +1,9 @@
 import numpy as np
 import pytest
 
-from services.learner.policy import (
-    FrameStack,
-    GreedyPolicy,
-    Observation,
-    SnapshotError,
-    greedy_action,
-    pack_arrays,
-    unpack_arrays,
-)
+from services.policy.greedy import GreedyPolicy, greedy_action
+from services.policy.observation import FrameStack, Observation
+from services.policy.snapshot import SnapshotError, pack_arrays, unpack_arrays
 
 
 def test_observation_validates_fields():

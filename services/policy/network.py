@@ -1,4 +1,4 @@
-"""The Q-network of the deep learners (SPEC "The network").
+"""The Q-network of the deep learners: its layers and how it runs, for training and inference.
 
 input 3 x 5 x 100 -> conv 8 (3, 5) -> max-pool (1, 2) -> ReLU -> conv 16 (3, 5) -> max-pool (1, 2)
 -> ReLU -> flatten 352 -> dense 100 -> ReLU -> dense 100 -> ReLU -> dense 9 (linear).
@@ -9,10 +9,10 @@ and 1,936 for the two convolutions, flatten 352, total 48,613) only add up with 
 and 8 the network has 29,381 parameters. The counts are the more specific
 statement, so we build 8/16.
 
-Why no ``max_pool2d``: on torch CPU a (1, 2) max-pool takes a slow path (0.2-0.3 ms a call, SPEC
-"Measured costs"). Pairing neighbouring columns with a reshape and taking their max computes the
-same values. Measured at batch 16 (one thread): without gradient ``torch.maximum`` of the even and
-odd columns is fastest (24 us against 117 us for max_pool2d); with gradient, ``max`` over a
+Why no ``max_pool2d``: on torch CPU a (1, 2) max-pool takes a slow path (0.2-0.3 ms a call).
+Pairing neighbouring columns with a reshape and taking their max computes the same values.
+Measured at batch 16 (one thread): without gradient ``torch.maximum`` of the even and odd
+columns is fastest (24 us against 117 us for max_pool2d); with gradient, ``max`` over a
 trailing pair dimension is (forward + backward 206 us against 328 us for max_pool2d and 685 us for
 ``torch.maximum``, whose backward builds masks). Both give identical values; the gradient reaches
 the larger element of each pair (the first on an exact tie), as with max-pool.
@@ -20,55 +20,27 @@ the larger element of each pair (the first on an exact tie), as with max-pool.
 
 from __future__ import annotations
 
-import math
-from collections.abc import Iterator
-from contextlib import contextmanager
+from typing import cast
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 
-INPUT_SHAPE = (3, 5, 100)
-"""(frames, rows, columns) of the state tensor."""
-N_ACTIONS = 9
-"""Outputs: one Q-value per action of the SPEC's action table."""
+from protocol.actions import N_ACTIONS
+from protocol.messages import IMAGE_SHAPE
+
+INPUT_SHAPE = (3, IMAGE_SHAPE[0], IMAGE_SHAPE[1])
+"""(frames, rows, columns) of the state tensor: 3 stacked grayscale camera frames."""
 FILTERS = (8, 16)
 """Filters of the two convolutions (see the module docstring for why not the paper's 4/8)."""
 N_PARAMETERS = 48_613
-"""The parameter count the SPEC and the paper's table give."""
-
-
-MKLDNN_MIN_BATCH = 16
-"""Batches below this size run their convolutions (forward and backward) on torch's native CPU
-kernels instead of oneDNN: measured forward + backward (one thread) at batch 2 / 4 / 8 / 12:
-0.45 / 0.52 / 0.68 / 1.0 ms native against 0.77 / 0.85 / 1.0 / 1.45 ms oneDNN; at 16 / 32 / 64
-oneDNN wins (1.3 / 1.9 / 3.6 ms against 1.7 / 3.1 / 6.0). torch's own choice takes oneDNN from
-batch 2 on. Both compute the same convolution; only the summation order differs."""
+"""The parameter count the paper's table gives."""
 
 
 CHANNELS_LAST_MIN_BATCH = 256
 """Forward passes without gradient of at least this many states (NSR+ scoring its buffer) run on a
 channels-last copy of the input: oneDNN's convolutions are faster in that layout (batch 1,000, one
 thread: 10.3-10.7 ms including the copy against 12.7-13.4 ms). Same values up to summation order."""
-
-
-@contextmanager
-def conv_backend(batch: int) -> Iterator[None]:
-    """Run the block (a forward and its backward) with the faster convolution kernels for a batch
-    of ``batch`` states (see :data:`MKLDNN_MIN_BATCH`); restores torch's setting afterwards.
-
-    :param batch: the batch size of the forward / backward passes inside the block.
-    """
-    previous = torch.backends.mkldnn.is_available() and torch._C._get_mkldnn_enabled()
-    wanted = previous and batch >= MKLDNN_MIN_BATCH
-    if wanted == previous:
-        yield
-        return
-    torch._C._set_mkldnn_enabled(wanted)
-    try:
-        yield
-    finally:
-        torch._C._set_mkldnn_enabled(previous)
 
 
 class PairMaxPool(nn.Module):
@@ -80,15 +52,15 @@ class PairMaxPool(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         width = x.shape[-1] // 2
         if x.requires_grad and torch.is_grad_enabled():
-            return x[..., : 2 * width].unflatten(-1, (width, 2)).max(dim=-1).values
+            return torch.unflatten(x[..., : 2 * width], -1, (width, 2)).max(dim=-1).values
         return torch.maximum(x[..., 0 : 2 * width : 2], x[..., 1 : 2 * width : 2])
 
 
 class QNetwork(nn.Module):
-    """The SPEC's CNN: a (batch, 3, 5, 100) float state in [0, 1] -> (batch, 9) Q-values.
+    """The study's CNN: a (batch, 3, 5, 100) float state in [0, 1] -> (batch, 9) Q-values.
 
-    :param frames: stacked frames in the input (the SPEC's 3).
-    :param n_actions: outputs (the SPEC's 9).
+    :param frames: stacked frames in the input (the study's 3).
+    :param n_actions: outputs (one per action, 9).
     """
 
     def __init__(self, frames: int = INPUT_SHAPE[0], n_actions: int = N_ACTIONS) -> None:
@@ -115,8 +87,10 @@ class QNetwork(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         # Written out with the functional ops (same layers, same result as running the two
         # Sequentials): skipping 13 module dispatches saves about 0.1 ms of a training step.
-        conv1, pool, conv2 = self.features[0], self.features[1], self.features[3]
-        fc1, fc2, out = self.head[0], self.head[2], self.head[4]
+        conv1, conv2 = cast(nn.Conv2d, self.features[0]), cast(nn.Conv2d, self.features[3])
+        pool = self.features[1]
+        fc1, fc2 = cast(nn.Linear, self.head[0]), cast(nn.Linear, self.head[2])
+        out = cast(nn.Linear, self.head[4])
         if x.shape[0] >= CHANNELS_LAST_MIN_BATCH and not torch.is_grad_enabled():
             x = x.contiguous(memory_format=torch.channels_last)
         x = F.relu(pool(F.conv2d(x, conv1.weight, conv1.bias)))
@@ -124,36 +98,6 @@ class QNetwork(nn.Module):
         x = F.relu(F.linear(x, fc1.weight, fc1.bias))
         x = F.relu(F.linear(x, fc2.weight, fc2.bias))
         return F.linear(x, out.weight, out.bias)
-
-
-def init_network(net: nn.Module, generator: torch.Generator) -> None:
-    """Initialise every conv/dense layer as torch's default does, but from ``generator``.
-
-    torch's own ``reset_parameters`` draws from the global RNG; drawing from a private generator
-    keeps agents seeded independently of whatever else the process does.
-
-    :param net: the network to initialise in place.
-    :param generator: the seeded source of the initial weights.
-    """
-    with torch.no_grad():
-        for module in net.modules():
-            if isinstance(module, nn.Conv2d | nn.Linear):
-                nn.init.kaiming_uniform_(module.weight, a=math.sqrt(5), generator=generator)
-                if module.bias is not None:
-                    fan_in = module.weight[0].numel()
-                    bound = 1.0 / math.sqrt(fan_in)
-                    nn.init.uniform_(module.bias, -bound, bound, generator=generator)
-
-
-def make_network(seed: int, frames: int = INPUT_SHAPE[0]) -> QNetwork:
-    """A freshly initialised :class:`QNetwork`, identical for an identical ``seed``.
-
-    :param seed: seed of the initial weights.
-    :param frames: stacked frames in the input.
-    """
-    net = QNetwork(frames=frames)
-    init_network(net, torch.Generator().manual_seed(int(seed)))
-    return net
 
 
 def count_parameters(net: nn.Module) -> int:
@@ -164,7 +108,7 @@ def count_parameters(net: nn.Module) -> int:
 def describe_network(net: QNetwork) -> str:
     """The network layer by layer with output shapes and parameter counts.
 
-    The last line reads ``parameters: <total>`` (48613 for the SPEC's network).
+    The last line reads ``parameters: <total>`` (48613 for the study's network).
 
     :param net: the network to describe.
     """
