@@ -18,8 +18,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench.machine import load
 from bench.up_run import UpSpec, run_up
+from protocol.actions import CONTROL_PERIOD
 
-TARGET_HZ = 5.0
+TARGET_HZ = 1.0 / CONTROL_PERIOD
 
 
 def run(train_steps: int, eval_steps: int, preset: str = "qtable") -> dict[str, Any]:

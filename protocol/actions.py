@@ -27,6 +27,10 @@ ACTIONS: Final[tuple[tuple[float, float], ...]] = (
 N_ACTIONS: Final[int] = len(ACTIONS)
 """Number of discrete actions (9)."""
 
+CONTROL_PERIOD: Final[float] = 0.2
+"""Seconds an action lasts: one control step of the study's 5 Hz loop (a frame's ``sim_time``
+advances by this much a step)."""
+
 NO_MOVEMENT: Final[int] = 0
 """Index of the (0, 0) action, rewarded -1 (not terminal)."""
 

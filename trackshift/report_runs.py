@@ -17,6 +17,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from protocol.actions import N_ACTIONS
+
 SCHEMAS = {"trackshift.results/1": 1, "trackshift.results/2": 2}
 PHASE_KEYS = ("sum_reward", "episodes", "mean_episode_return", "reward_per_step", "steps")
 EPISODE_HEADER = ["subtask", "episode", "start_step", "length", "return", "end"]
@@ -211,10 +213,12 @@ def check_results(doc: Any) -> int:
         counts = s["last_policy"].get("action_counts")
         if counts is not None and (
             not isinstance(counts, list)
-            or len(counts) != 9
+            or len(counts) != N_ACTIONS
             or any(isinstance(c, bool) or not isinstance(c, int) or c < 0 for c in counts)
         ):
-            raise RunError(f"results.json: {where}.last_policy.action_counts must be 9 counts")
+            raise RunError(
+                f"results.json: {where}.last_policy.action_counts must be {N_ACTIONS} counts"
+            )
     overall = doc.get("overall")
     if not isinstance(overall, dict):
         raise RunError("results.json: overall must be an object")

@@ -49,13 +49,10 @@ from typing import Any, Self
 import numpy as np
 import rerun as rr
 
+from protocol.actions import N_ACTIONS
 from services.evaluator import blueprint as bp
 
 log = logging.getLogger(__name__)
-
-# The 9 discrete actions of the study (protocol.actions.N_ACTIONS); repeated here so the recorder
-# does not depend on the wire package for one constant.
-N_ACTIONS = 9
 
 # A robot moves at most 0.1 m/s * 0.2 s = 2 cm a control step; a larger jump between two
 # evaluation steps is a reset to the start pose, which must not be drawn as a trajectory segment.

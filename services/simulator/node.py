@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 import zenoh
 
+from protocol.actions import CONTROL_PERIOD
 from protocol.codec import RejectCounter, encode, try_decode
 from protocol.errors import ProtocolError
 from protocol.keys import TRAIN_ENV, Keys, simulator_service, train_env_id
@@ -54,7 +55,7 @@ from services.simulator.journal import (
     latest_checkpoint,
     regenerate,
 )
-from services.simulator.runner import CONTROL_DT, EnvRunner, Message, Phase
+from services.simulator.runner import EnvRunner, Message, Phase
 from services.simulator.settings import SimSettings, resolve, with_shard, world_for
 from services.simulator.tracks import known_tracks, load_track
 
@@ -276,14 +277,14 @@ class SimulatorNode:
             elif kind:
                 self._handle_other(kind, key, payload)
             if self.training_started and next_tick is None:
-                next_tick = time.perf_counter() + CONTROL_DT
+                next_tick = time.perf_counter() + CONTROL_PERIOD
             if next_tick is not None and time.perf_counter() >= next_tick:
                 t = time.perf_counter()
                 self.tick_lateness.append(t - next_tick)
                 self.tick_times.append(t)
                 self._tick()
                 # Absolute deadlines: lateness does not accumulate into drift.
-                next_tick += CONTROL_DT
+                next_tick += CONTROL_PERIOD
 
     def _tick(self) -> None:
         for env_id, runner in list(self.envs.items()):

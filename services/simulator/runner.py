@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from protocol.actions import CONTROL_PERIOD
 from protocol.codec import decode, encode
 from protocol.messages import Frame, SubtaskEvent
 from services.simulator.sim import Simulation, StepResult
@@ -70,9 +71,6 @@ def phase_seed(seed: int, stream: str, index: int) -> int:
 
 
 Message = Frame | SubtaskEvent
-
-CONTROL_DT = 0.2
-"""Seconds per control step (the study's 5 Hz loop)."""
 
 
 class EnvRunner:
@@ -264,7 +262,7 @@ class EnvRunner:
             progress=float(r.progress),
             # The env's own clock: actions executed x the 5 Hz control step, monotonic across
             # episodes and phases (a timeline for recordings).
-            sim_time=self.step_count * CONTROL_DT,
+            sim_time=self.step_count * CONTROL_PERIOD,
             # Whatever chose it (a fresh command, or the realtime clock's held one): the
             # action this step really applied, so a learner builds the true transition.
             applied_action=applied,

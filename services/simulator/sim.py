@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from protocol.actions import ACTIONS, N_ACTIONS, NO_MOVEMENT
+from protocol.actions import ACTIONS, CONTROL_PERIOD, N_ACTIONS, NO_MOVEMENT
 from services.common.statefile import expect_floats
 from services.simulator.camera import HEIGHT, WIDTH, colour, detect_left_edge, sample_coverage
 from services.simulator.floor import floor_for
@@ -25,7 +25,7 @@ from services.simulator.reward import normalised_deviation, reward
 from services.simulator.robot import Robot
 from services.simulator.scenes import get_scene
 from services.simulator.tracks import CAMERA_AHEAD, Track, load_track
-from services.simulator.world import CONTROL_PERIOD, WorldConfig, named_world
+from services.simulator.world import WorldConfig, named_world
 
 END_MARGIN = 0.01
 """An open track's episode is truncated when the camera centre comes this close (metres) to the

@@ -16,9 +16,6 @@ from typing import Any
 
 from services.simulator.scenes import SCENES
 
-CONTROL_PERIOD = 0.2
-"""Seconds between two commands (the study's 5 Hz loop)."""
-
 
 @dataclass(frozen=True)
 class WorldConfig:
