@@ -4,7 +4,7 @@ torch is imported only when a deep snapshot is rebuilt, so a Q-table evaluator d
 
 Greedy choice breaks ties at random with a seeded generator, in training and in evaluation: a
 first-index tie-break picks action 0 (no movement) on a state whose Q-values are all still 0 and
-freezes the robot.
+freezes the robot (docs/METHODS.md, "Agents").
 """
 
 from __future__ import annotations

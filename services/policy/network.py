@@ -1,4 +1,4 @@
-"""The Q-network of the deep learners: its layers and how it runs, for training and inference.
+"""The Q-network of the deep learners (docs/METHODS.md; the paper's Tab. "cnn_network").
 
 input 3 x 5 x 100 -> conv 8 (3, 5) -> max-pool (1, 2) -> ReLU -> conv 16 (3, 5) -> max-pool (1, 2)
 -> ReLU -> flatten 352 -> dense 100 -> ReLU -> dense 100 -> ReLU -> dense 9 (linear).
@@ -9,13 +9,14 @@ and 1,936 for the two convolutions, flatten 352, total 48,613) only add up with 
 and 8 the network has 29,381 parameters. The counts are the more specific
 statement, so we build 8/16.
 
-Why no ``max_pool2d``: on torch CPU a (1, 2) max-pool takes a slow path (0.2-0.3 ms a call).
-Pairing neighbouring columns with a reshape and taking their max computes the same values.
-Measured at batch 16 (one thread): without gradient ``torch.maximum`` of the even and odd
-columns is fastest (24 us against 117 us for max_pool2d); with gradient, ``max`` over a
-trailing pair dimension is (forward + backward 206 us against 328 us for max_pool2d and 685 us for
-``torch.maximum``, whose backward builds masks). Both give identical values; the gradient reaches
-the larger element of each pair (the first on an exact tie), as with max-pool.
+Why no ``max_pool2d``: on torch CPU a (1, 2) max-pool takes a slow path (0.2-0.3 ms a call on a
+reference build of the same network, one core, torch 2.13 CPU). Pairing neighbouring columns with a
+reshape and taking their max computes the same values. Measured at batch 16 (one thread): without
+gradient ``torch.maximum`` of the even and odd columns is fastest (24 us against 117 us for
+max_pool2d); with gradient, ``max`` over a trailing pair dimension is (forward + backward 206 us
+against 328 us for max_pool2d and 685 us for ``torch.maximum``, whose backward builds masks). Both
+give identical values; the gradient reaches the larger element of each pair (the first on an exact
+tie), as with max-pool.
 """
 
 from __future__ import annotations
@@ -57,10 +58,10 @@ class PairMaxPool(nn.Module):
 
 
 class QNetwork(nn.Module):
-    """The study's CNN: a (batch, 3, 5, 100) float state in [0, 1] -> (batch, 9) Q-values.
+    """The paper's CNN: a (batch, 3, 5, 100) float state in [0, 1] -> (batch, 9) Q-values.
 
-    :param frames: stacked frames in the input (the study's 3).
-    :param n_actions: outputs (one per action, 9).
+    :param frames: stacked frames in the input (the paper's 3).
+    :param n_actions: outputs (the paper's 9).
     """
 
     def __init__(self, frames: int = INPUT_SHAPE[0], n_actions: int = N_ACTIONS) -> None:
@@ -108,7 +109,7 @@ def count_parameters(net: nn.Module) -> int:
 def describe_network(net: QNetwork) -> str:
     """The network layer by layer with output shapes and parameter counts.
 
-    The last line reads ``parameters: <total>`` (48613 for the study's network).
+    The last line reads ``parameters: <total>`` (48613 for the paper's network).
 
     :param net: the network to describe.
     """

@@ -39,7 +39,7 @@ class DeviationBins:
     A missing deviation (no edge found) maps to the last bin: it only happens on terminal frames,
     whose next-state value the update never reads.
 
-    :param n: number of bins (the study's 33).
+    :param n: number of bins (the paper's 33).
     """
 
     def __init__(self, n: int = 33) -> None:
@@ -65,7 +65,7 @@ class FrameStack:
     first frame. Grayscale is the integer BT.601 luma (77 R + 150 G + 29 B + 128) >> 8, exact and
     cheap, so a replayed state equals the state the agent saw.
 
-    :param k: frames in the stack (the study's 3).
+    :param k: frames in the stack (the paper's 3).
     """
 
     def __init__(self, k: int = 3) -> None:

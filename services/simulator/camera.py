@@ -1,6 +1,6 @@
 """The downward camera: 5 x 100 RGB pixels sampled from the floor at the robot's pose.
 
-Geometry: the camera looks straight down, its centre :data:`CAMERA_AHEAD` (4 cm) ahead of the
+Geometry (SPEC): the camera looks straight down, its centre :data:`CAMERA_AHEAD` (4 cm) ahead of the
 wheel axle; the footprint is 100 x 5 pixels of :data:`PIXEL_SIZE` (1.14 mm), 11.4 cm wide and
 5.7 mm tall. Column 0 is the robot's far left, column 99 its far right (as the robot sees them);
 row 0 is the farthest ahead. Column j spans [j, j + 1) in image coordinates, so the camera's
@@ -21,7 +21,7 @@ from services.simulator.scenes import GREY_WEIGHTS, Scene
 from services.simulator.tracks import CAMERA_AHEAD
 
 HEIGHT, WIDTH = IMAGE_SHAPE[0], IMAGE_SHAPE[1]
-"""Image height and width in pixels (the width is W of the reward)."""
+"""Image height and width in pixels (the width is W in the paper's reward, Eq. "reward")."""
 PIXEL_SIZE = 0.00114
 """Metres per camera pixel on the floor (an 11.4 cm wide footprint)."""
 
