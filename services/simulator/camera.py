@@ -15,14 +15,13 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from protocol.messages import IMAGE_SHAPE
 from services.simulator.floor import Floor
 from services.simulator.scenes import GREY_WEIGHTS, Scene
 from services.simulator.tracks import CAMERA_AHEAD
 
-WIDTH = 100
-"""Image width in pixels (W in the paper's reward, Eq. "reward")."""
-HEIGHT = 5
-"""Image height in pixels."""
+HEIGHT, WIDTH = IMAGE_SHAPE[0], IMAGE_SHAPE[1]
+"""Image height and width in pixels (the width is W in the paper's reward, Eq. "reward")."""
 PIXEL_SIZE = 0.00114
 """Metres per camera pixel on the floor (an 11.4 cm wide footprint)."""
 
