@@ -297,7 +297,7 @@ CROSSING = {"points": [[0, 0], [1, 1], [1, 0], [0, 1]]}
          f"--train-steps: an integer in 1..{MAX_STEPS}, got 100000000000000000000"),
         (["--eval-steps", "0"], f"--eval-steps: an integer in 1..{MAX_STEPS}, got 0"),
         (["--seed", str(2**31)], f"--seed: an integer in 0..{MAX_SEED}, got {2**31}"),
-        (["--restarts", "-1"], "--restarts: an integer in 0..1000, got -1"),
+        (["--restarts", "-1"], "--restarts: a count in 0..1000 (0 = never restart), got -1"),
         (["--listen", "notanendpoint"], "--listen 'notanendpoint': not a Zenoh endpoint; "),
         (["--listen", "tcp/127.0.0.1:70000"], "--listen 'tcp/127.0.0.1:70000': port '70000'"),
     ],

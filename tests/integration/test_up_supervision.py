@@ -49,7 +49,7 @@ ARGS = ("--preset", "qtable", "--seed", "2", "--train-steps", "3000", "--eval-st
     ("flags", "message"),
     [
         (["--restarts", "-3"],
-         "trackshift up: --restarts: a count >= 0 (0 = never restart), got -3"),
+         "trackshift up: --restarts: a count in 0..1000 (0 = never restart), got -3"),
         (["--stall-timeout", "-1"],
          "trackshift up: --stall-timeout: seconds >= 0 (0 disables the watchdog), got -1"),
         (["--stall-timeout", "nan"],

@@ -53,7 +53,7 @@ def test_runner_frames_carry_the_applied_action() -> None:
 
 
 def node(realtime: bool) -> tuple[SimulatorNode, Sink]:
-    settings = SimpleNamespace(realtime=realtime, checkpoint_every=10**9)
+    settings = SimpleNamespace(realtime=realtime, checkpoint_every=10**9, schedule=())
     sim = SimulatorNode(None, Keys("applied"), settings, None, logging.getLogger("test.applied"),
                         wait_for=())  # type: ignore[arg-type]  # fmt: skip
     runner = EnvRunner(TRAIN, [Phase("straight", named_world("default"), 1000)], 3)
