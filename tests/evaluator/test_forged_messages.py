@@ -3,6 +3,7 @@ events only when they fit the schedule."""
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 
 from protocol.keys import Keys
@@ -78,16 +79,7 @@ def test_a_contradicting_subtask_event_is_refused() -> None:
     )
     node._on_subtask_event(forged)
     assert node.plan.settings == {} and node.schedule_count is None
-    real = SubtaskEvent(
-        env="train",
-        kind="start",
-        index=1,
-        track="zero",
-        steps=300,
-        overrides={},
-        at_step=300,
-        count=3,
-    )
+    real = dataclasses.replace(forged, track="zero")
     node._on_subtask_event(real)
     assert node.plan.settings == {1: {"track": "zero", "overrides": {}}}
     assert node.rejects.as_dict() == {"schedule_mismatch": 1}
