@@ -9,7 +9,7 @@ import pytest
 from services.common.statefile import LEARNER_FILE
 from tests.integration.conftest import history_figures, load_results
 
-pytestmark = [pytest.mark.slow, pytest.mark.timeout(300)]
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(600)]
 
 
 def check_schema(results: dict) -> None:
