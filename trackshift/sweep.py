@@ -341,7 +341,7 @@ class Sweep:
         return 1 if self.counts()["failed"] else 0
 
     def _report(self) -> None:
-        from trackshift.report import make_report
+        from trackshift.report.make import make_report
 
         dirs = [s.run_dir for s in self.states]
         report = make_report(dirs, self.cfg.out / "report")

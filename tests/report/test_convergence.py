@@ -5,9 +5,9 @@ from __future__ import annotations
 from pathlib import Path
 
 from tests.report.fakes import results_doc, write_run
-from trackshift.report import make_report
-from trackshift.report_convergence import PhaseHold, phase_holds
-from trackshift.report_runs import Episode
+from trackshift.report.convergence import PhaseHold, phase_holds
+from trackshift.report.make import make_report
+from trackshift.report.runs import Episode
 
 
 def _ep(subtask: int, start: int, length: int, end: str = "terminated") -> Episode:

@@ -11,9 +11,9 @@ import pytest
 
 from services.evaluator.transfer import transfer_metrics
 from tests.report.fakes import results_doc, write_run
-from trackshift.report import main, make_report
-from trackshift.report_runs import load_runs
-from trackshift.report_tables import summarize
+from trackshift.report.make import main, make_report
+from trackshift.report.runs import load_runs
+from trackshift.report.tables import summarize
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 MATRIX = [
@@ -237,7 +237,7 @@ def test_summarize() -> None:
 
 
 def test_running_mean_is_causal() -> None:
-    from trackshift.report_figures import running_mean
+    from trackshift.report.figures import running_mean
 
     assert running_mean([1.0, 2.0, 3.0, 4.0], window=2).tolist() == [1.0, 1.5, 2.5, 3.5]
     assert running_mean([]).size == 0

@@ -17,8 +17,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from trackshift.report_runs import Run, Skipped, load_runs
-from trackshift.report_tables import Group, group_runs, markdown, write_csv
+from trackshift.report.runs import Run, Skipped, load_runs
+from trackshift.report.tables import Group, group_runs, markdown, write_csv
 
 
 @dataclass
@@ -66,7 +66,7 @@ def make_report(paths: Sequence[str | Path], out_dir: Path, figures: bool = True
         return report
     out_dir.mkdir(parents=True, exist_ok=True)
     if figures:
-        from trackshift.report_figures import write_figures
+        from trackshift.report.figures import write_figures
 
         log = write_figures(groups, out_dir)
         report.figures, report.figure_notes = log.written, log.notes

@@ -19,8 +19,8 @@ from matplotlib.patches import Patch
 
 from protocol.actions import ACTION_GROUPS, N_ACTIONS
 from protocol.messages import IMAGE_WIDTH
-from trackshift.report_runs import Run
-from trackshift.report_tables import Group
+from trackshift.report.runs import Run
+from trackshift.report.tables import Group
 
 GROUP_COLOURS = {"straight": "#8c8c8c", "left": "#f28e2b", "right": "#4e79a7"}
 """The paper's colours: straight grey, left orange, right blue."""

@@ -16,7 +16,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from trackshift.report_runs import Episode, Run
+from trackshift.report.runs import Episode, Run
 
 HOLD_STEPS = 1000
 """Consecutive training steps on the line that count as having learned the phase."""

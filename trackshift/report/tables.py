@@ -19,8 +19,8 @@ from typing import Any
 import numpy as np
 
 from services.evaluator.transfer import transfer_metrics
-from trackshift.report_convergence import HOLD_STEPS, PhaseHold, run_holds
-from trackshift.report_runs import Run, Skipped
+from trackshift.report.convergence import HOLD_STEPS, PhaseHold, run_holds
+from trackshift.report.runs import Run, Skipped
 
 PARTS = (("history", "history"), ("last_policy", "last policy"))
 

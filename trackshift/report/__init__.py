@@ -1,0 +1,1 @@
+"""`trackshift report`: run directories loaded, tabled and drawn."""
