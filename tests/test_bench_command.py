@@ -6,7 +6,7 @@ from typing import Any
 
 import pytest
 
-from trackshift import bench
+from trackshift.tools import bench
 
 
 def _doc(**pieces: Any) -> dict[str, Any]:

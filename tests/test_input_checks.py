@@ -390,7 +390,7 @@ def test_services_refuse_bad_input_before_opening_a_session(
 
 
 def test_router_refuses_a_bad_endpoint(capsys: pytest.CaptureFixture[str]) -> None:
-    from trackshift.router import main
+    from trackshift.tools.router import main
 
     assert main(["--listen", "tcp/127.0.0.1"]) == 2
     assert one_line(capsys.readouterr().err).startswith(

@@ -18,16 +18,20 @@ COMMANDS: dict[str, tuple[str, str, str]] = {
     "evaluator": ("services.evaluator.node", "main", "start the evaluator service alone"),
     "tracks": ("services.simulator.cli", "tracks_main", "list the known tracks"),
     "preview": ("services.simulator.cli", "preview_main", "draw a track with the robot to a PNG"),
-    "describe": ("trackshift.describe", "main", "print a preset's resolved config and network"),
+    "describe": (
+        "trackshift.tools.describe",
+        "main",
+        "print a preset's resolved config and network",
+    ),
     "report": (
         "trackshift.report.make",
         "main",
         "tables and figures from one or more run directories",
     ),
     "sweep": ("trackshift.sweep", "main", "run presets x seeds as parallel runs, then report"),
-    "view": ("trackshift.view", "main", "open a run's Rerun recordings in the viewer"),
-    "router": ("trackshift.router", "main", "run a Zenoh router for multi-host deployments"),
-    "bench": ("trackshift.bench", "main", "benchmarks: simulator, Zenoh, end to end"),
+    "view": ("trackshift.tools.view", "main", "open a run's Rerun recordings in the viewer"),
+    "router": ("trackshift.tools.router", "main", "run a Zenoh router for multi-host deployments"),
+    "bench": ("trackshift.tools.bench", "main", "benchmarks: simulator, Zenoh, end to end"),
 }
 
 

@@ -13,7 +13,7 @@ import pytest
 import zenoh
 
 from tests.deploy.helpers import ZENOH_DIR, free_port, router_process, wait_until
-from trackshift.router import (
+from trackshift.tools.router import (
     DEFAULT_LISTEN,
     RouterConfigError,
     RouterSettings,
@@ -142,7 +142,7 @@ def test_router_refuses_a_taken_port(capsys: pytest.CaptureFixture[str]) -> None
 
 @pytest.mark.timeout(60)
 def test_serve_in_process_stops_on_the_event() -> None:
-    from trackshift.router import serve
+    from trackshift.tools.router import serve
 
     port = free_port()
     stop, ready = threading.Event(), threading.Event()

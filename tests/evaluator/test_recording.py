@@ -18,7 +18,7 @@ from services.evaluator.recording import (
     repair_recording,
     verify_recording,
 )
-from trackshift import view
+from trackshift.tools import view
 
 REPO = Path(__file__).resolve().parents[2]
 EVAL = "subtask0/straight"

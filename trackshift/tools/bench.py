@@ -26,7 +26,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-BENCH_DIR = Path(__file__).resolve().parents[1] / "bench"
+BENCH_DIR = Path(__file__).resolve().parents[2] / "bench"
 PRESETS = ("qtable", "qtable-speedy", "dqn-er", "ddqn-er", "dqn-gem", "dqn-agem", "dqn-nsr")
 CL_PRESETS = ("dqn-gem", "dqn-agem", "dqn-nsr")
 QTABLE_PRESETS = ("qtable", "qtable-speedy")
