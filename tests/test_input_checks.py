@@ -268,7 +268,7 @@ def test_open_session_gives_up_at_once_on_a_taken_listen_port(
 
 def run_up(tmp_path: Path, capsys: pytest.CaptureFixture[str], *args: str) -> tuple[str, Path]:
     """`trackshift up` in process; returns (its one-line error, the run directory)."""
-    from trackshift.up import main
+    from trackshift.run.up import main
 
     run_dir = tmp_path / "run"
     code = main(["--run-dir", str(run_dir), "--quiet", *args])
@@ -412,7 +412,7 @@ def test_router_refuses_a_bad_endpoint(capsys: pytest.CaptureFixture[str]) -> No
 def test_sweep_refuses_bad_options(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], args: list[str], expected: str
 ) -> None:
-    from trackshift.sweep import main
+    from trackshift.run.sweep import main
 
     out = tmp_path / "out"
     argv = ["--presets", "qtable", "--seeds", "2", "--out", str(out), "--no-report"]
@@ -424,7 +424,7 @@ def test_sweep_refuses_bad_options(
 def test_sweep_resolves_its_config_before_the_first_run(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    from trackshift.sweep import main
+    from trackshift.run.sweep import main
 
     out = tmp_path / "out"
     config = write(tmp_path, "exp.toml", "[experiment]\nchekpoint_every = 10\n")

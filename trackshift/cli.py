@@ -12,7 +12,7 @@ from collections.abc import Sequence
 
 # name -> (module, function, one-line help)
 COMMANDS: dict[str, tuple[str, str, str]] = {
-    "up": ("trackshift.up", "main", "run a whole experiment: simulator, learner, evaluator"),
+    "up": ("trackshift.run.up", "main", "run a whole experiment: simulator, learner, evaluator"),
     "simulator": ("services.simulator.node", "main", "start the simulator service alone"),
     "learner": ("services.learner.node", "main", "start the learner service alone"),
     "evaluator": ("services.evaluator.node", "main", "start the evaluator service alone"),
@@ -28,7 +28,7 @@ COMMANDS: dict[str, tuple[str, str, str]] = {
         "main",
         "tables and figures from one or more run directories",
     ),
-    "sweep": ("trackshift.sweep", "main", "run presets x seeds as parallel runs, then report"),
+    "sweep": ("trackshift.run.sweep", "main", "run presets x seeds as parallel runs, then report"),
     "view": ("trackshift.tools.view", "main", "open a run's Rerun recordings in the viewer"),
     "router": ("trackshift.tools.router", "main", "run a Zenoh router for multi-host deployments"),
     "bench": ("trackshift.tools.bench", "main", "benchmarks: simulator, Zenoh, end to end"),

@@ -225,7 +225,7 @@ def test_a_refused_state_file_ends_the_service_with_one_line_and_exit_2(capsys) 
 @pytest.mark.timeout(180)
 def test_up_on_a_run_directory_with_a_crafted_checkpoint_stops_with_exit_2(tmp_path) -> None:
     from trackshift.experiment import resolve_experiment
-    from trackshift.up import build_parser, experiment_document
+    from trackshift.run.up import build_parser, experiment_document
 
     run_dir = tmp_path / "run"
     argv = [*TINY, "--run-dir", str(run_dir), "--quiet"]
@@ -297,7 +297,7 @@ def test_up_refuses_an_old_pickled_simulator_checkpoint_before_starting_anything
     tmp_path, capsys
 ) -> None:
     from trackshift.experiment import resolve_experiment
-    from trackshift.up import build_parser, experiment_document, main
+    from trackshift.run.up import build_parser, experiment_document, main
 
     run_dir = tmp_path / "run"
     argv = [*TINY, "--run-dir", str(run_dir), "--quiet"]

@@ -22,9 +22,9 @@ from services.common import statefile
 from services.common.config_file import ConfigError
 from services.common.runlock import RunLock, lock_path, probe
 from tests.integration.conftest import ROOT
-from trackshift import up
 from trackshift.experiment import resolve_experiment
-from trackshift.up import (
+from trackshift.run import up
+from trackshift.run.up import (
     Monitor,
     Progress,
     Watchdog,

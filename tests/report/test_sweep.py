@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 from tests.report.fakes import results_doc
-from trackshift.sweep import Sweep, SweepConfig, main
+from trackshift.run.sweep import Sweep, SweepConfig, main
 
 FAKE_UP = Path(__file__).with_name("fake_up.py")
 REPO = Path(__file__).resolve().parents[2]
