@@ -24,7 +24,7 @@ from services.common.statefile import EVALUATOR_FILE, LEARNER_FILE
 from services.simulator.journal import CHECKPOINT_GLOB
 from tests.integration.conftest import ROOT, load_results, run_cli
 from trackshift.experiment import resolve_experiment
-from trackshift.run.up import clear_run_dir, document_differences, resume_experiment
+from trackshift.run.rundir import clear_run_dir, document_differences, resume_experiment
 
 TRAIN_STEPS = 2000
 CONFIG = """

@@ -23,7 +23,8 @@ from protocol.session import free_tcp_endpoint, zenoh_config
 from services.common.config_file import ConfigError
 from tests.integration.conftest import ROOT, run_cli
 from trackshift.experiment import resolve_experiment
-from trackshift.run.up import resume_experiment, service_commands, service_names, shard_of
+from trackshift.run.rundir import resume_experiment
+from trackshift.run.up import service_commands, service_names, shard_of
 
 SHARDED = """
 [experiment]

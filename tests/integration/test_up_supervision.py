@@ -24,15 +24,8 @@ from services.common.runlock import RunLock, lock_path, probe
 from tests.integration.conftest import ROOT
 from trackshift.experiment import resolve_experiment
 from trackshift.run import up
-from trackshift.run.up import (
-    Monitor,
-    Progress,
-    Watchdog,
-    check_clearable,
-    clear_run_dir,
-    document_differences,
-    stall_message,
-)
+from trackshift.run.rundir import check_clearable, clear_run_dir, document_differences
+from trackshift.run.up import Monitor, Progress, Watchdog, stall_message
 
 CONFIG = """
 [experiment]

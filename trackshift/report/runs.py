@@ -18,13 +18,12 @@ from pathlib import Path
 from typing import Any
 
 from protocol.actions import N_ACTIONS
+from trackshift.run.rundir import CONFIG, EPISODES, RESULTS, RUN_FOLDERS, TRACES, is_run_dir
 
 SCHEMAS = {"trackshift.results/1": 1, "trackshift.results/2": 2}
 PHASE_KEYS = ("sum_reward", "episodes", "mean_episode_return", "reward_per_step", "steps")
 EPISODE_HEADER = ["subtask", "episode", "start_step", "length", "return", "end"]
 EPISODE_ENDS = ("terminated", "truncated", "open")
-# A run directory's own sub-folders: never searched for further runs.
-RUN_SUBDIRS = {"traces", "logs", "stats", "checkpoints", "snapshots", "recordings"}
 
 
 class RunError(Exception):
@@ -108,10 +107,6 @@ class Run:
 
 
 # -- discovery ------------------------------------------------------------------------------
-def _is_run_dir(path: Path) -> bool:
-    return (path / "results.json").is_file() or (path / "config.json").is_file()
-
-
 def find_run_dirs(arguments: Iterable[str | Path]) -> tuple[list[Path], list[Skipped]]:
     """Run directories under the given paths (each a run dir or a folder of them), sorted.
 
@@ -129,7 +124,7 @@ def find_run_dirs(arguments: Iterable[str | Path]) -> tuple[list[Path], list[Ski
         if not root.is_dir():
             skipped.append(Skipped(root, "not a directory (give a run directory or a folder)"))
             continue
-        runs = [root] if _is_run_dir(root) else _search(root)
+        runs = [root] if is_run_dir(root) else _search(root)
         if not runs:
             skipped.append(
                 Skipped(root, "no run directory inside (none holds results.json or config.json)")
@@ -149,9 +144,9 @@ def _search(root: Path) -> list[Path]:
     except OSError:
         return out
     for child in children:
-        if _is_run_dir(child):
+        if is_run_dir(child):
             out.append(child)
-        elif child.name not in RUN_SUBDIRS:
+        elif child.name not in RUN_FOLDERS:  # a run's own: never searched for runs
             out.extend(_search(child))
     return out
 
@@ -321,19 +316,19 @@ def load_run(path: Path) -> Run:
     :param path: the run directory.
     :raises RunError: when results.json is missing, foreign or malformed.
     """
-    results_path = path / "results.json"
+    results_path = path / RESULTS
     if not results_path.is_file():
         raise RunError("partial run: no results.json (the run did not finish)")
     results = _read_json(results_path)
     version = check_results(results)
     run = Run(path=path, results=results, schema_version=version)
-    if (path / "config.json").is_file():
+    if (path / CONFIG).is_file():
         try:
-            cfg = _read_json(path / "config.json")
+            cfg = _read_json(path / CONFIG)
             run.config = cfg if isinstance(cfg, dict) else None
         except RunError as exc:
             run.notes.append(str(exc))
-    episodes_path = path / "episodes.csv"
+    episodes_path = path / EPISODES
     if episodes_path.is_file():
         try:
             run.episodes = read_episodes(episodes_path)
@@ -341,7 +336,7 @@ def load_run(path: Path) -> Run:
             run.notes.append(f"{exc}: score figure left out")
     else:
         run.notes.append("no episodes.csv: score figure left out")
-    trace_dir = path / "traces"
+    trace_dir = path / TRACES
     if trace_dir.is_dir():
         for tp in sorted(trace_dir.glob("*.json")):
             try:

@@ -40,7 +40,6 @@ import contextlib
 import json
 import os
 import queue
-import shutil
 import signal
 import subprocess
 import sys
@@ -63,15 +62,27 @@ from services.common.config_file import (
     section,
     stall_timeout,
 )
-from services.common.runlock import RunDirInUse, RunLock, is_lock_file, probe
+from services.common.runlock import RunDirInUse, RunLock
 from services.common.runtime import (
     STOP_SIGNALS,
     atomic_write_json,
     ignore_stop_signals,
     interrupt_once,
 )
-from services.common.statefile import EVALUATOR_FILE, LEARNER_FILE, StateFileError
+from services.common.statefile import StateFileError
 from trackshift.experiment import Experiment, resolve_experiment
+from trackshift.run.rundir import (
+    CONFIG,
+    LOGS,
+    RESULTS,
+    check_clearable,
+    clear_run_dir,
+    in_use,
+    log_path,
+    resume_experiment,
+    resume_note,
+    stats_path,
+)
 
 SERVICES = ("simulator", "learner", "evaluator")
 """The services of a one-simulator run, in start order (see :func:`service_names`)."""
@@ -177,164 +188,6 @@ def experiment_document(args: argparse.Namespace) -> dict[str, Any]:
     if args.algorithm:
         doc = merge(doc, {"learner": {"algorithm": args.algorithm}})
     return doc
-
-
-RUN_ENTRIES = frozenset({"checkpoints", "config.json", "episodes.csv", "logs", "recordings",
-                         "results.json", "snapshots", "state", "stats", "traces"})  # fmt: skip
-"""What a run writes into its directory (besides the services' ``.<name>.*.tmp`` files)."""
-RESUME_STATE = ("checkpoints", "snapshots", "state")
-"""The entries a service resumes from."""
-
-
-def _flatten(value: Any, path: str, out: dict[str, Any]) -> None:
-    if isinstance(value, dict):
-        for key, item in value.items():
-            _flatten(item, f"{path}.{key}" if path else str(key), out)
-    elif isinstance(value, list):
-        for i, item in enumerate(value):
-            _flatten(item, f"{path}[{i}]", out)
-        if not value:
-            out[path] = []
-    else:
-        out[path] = value
-
-
-def document_differences(stored: dict[str, Any], new: dict[str, Any]) -> list[str]:
-    """The fields where two resolved experiment documents differ, the run id and the stall
-    timeout left aside, as ``"experiment.seed: 3 in the run directory, 4 now"``."""
-    flat: list[dict[str, Any]] = []
-    for doc in (stored, new):
-        out: dict[str, Any] = {}
-        _flatten(json.loads(json.dumps(doc)), "", out)  # tuples and lists alike, as in JSON
-        out.pop("experiment.run_id", None)
-        out.pop("experiment.stall_timeout", None)  # how `up` watches, not what runs
-        flat.append(out)
-    old, now = flat
-    missing = object()
-    diffs = []
-    for key in sorted(set(old) | set(now)):
-        a, b = old.get(key, missing), now.get(key, missing)
-        if a != b:
-            was = "unset" if a is missing else json.dumps(a)
-            becomes = "unset" if b is missing else json.dumps(b)
-            diffs.append(f"{key}: {was} in the run directory, {becomes} now")
-    return diffs
-
-
-def _is_run_entry(path: Path) -> bool:
-    name = path.name
-    return (
-        name in RUN_ENTRIES
-        or (name.startswith(".") and name.endswith(".tmp"))
-        or is_lock_file(name)  # `up`'s and the services' .<owner>.lock
-    )
-
-
-def check_clearable(run_dir: Path) -> None:
-    """``--fresh``'s check, made before anything is written there.
-
-    :raises ConfigError: ``run_dir`` is not a directory, or holds something a run does not
-        write (a mistyped ``--run-dir`` must not cost anyone their files).
-    """
-    if not run_dir.exists():
-        return
-    if not run_dir.is_dir():
-        raise ConfigError(f"--run-dir: {run_dir} is not a directory")
-    foreign = sorted(p.name for p in run_dir.iterdir() if not _is_run_entry(p))
-    if foreign:
-        raise ConfigError(
-            f"--fresh: {run_dir} holds files a run does not write ({', '.join(foreign[:5])}); "
-            "not clearing it: remove it yourself or choose another --run-dir"
-        )
-
-
-def clear_run_dir(run_dir: Path) -> bool:
-    """``--fresh``: remove a run directory; False when there was none. Lock files stay (the
-    caller holds its own; removing one a process is opening would let two hold "the" lock),
-    and so does the directory when any is left.
-
-    :raises ConfigError: see :func:`check_clearable`.
-    """
-    check_clearable(run_dir)
-    if not run_dir.exists():
-        return False
-    for entry in run_dir.iterdir():
-        if is_lock_file(entry.name):
-            continue
-        if entry.is_dir() and not entry.is_symlink():
-            shutil.rmtree(entry)
-        else:
-            entry.unlink()
-    with contextlib.suppress(OSError):
-        run_dir.rmdir()  # only when empty
-    return True
-
-
-def resume_experiment(
-    run_dir: Path, exp: Experiment, run_id_given: str | None = None
-) -> tuple[Experiment, bool]:
-    """The experiment to run in ``run_dir``: ``exp`` in a new directory, or the one stored in
-    the directory's ``config.json`` (its run id with it) when that is the same experiment.
-
-    :param run_id_given: the run id the options or the file asked for, if any: it must then be
-        the stored one.
-    :returns: (experiment, whether a partial run is resumed)
-    :raises ConfigError: the directory holds another experiment (the differences named), a run's
-        files without a config.json, a realtime run, or a run with several training envs.
-    """
-    config_path = run_dir / "config.json"
-    hint = "choose another --run-dir, or pass --fresh to clear it and start over"
-    if not config_path.is_file():
-        state = [name for name in RESUME_STATE if (run_dir / name).exists()]
-        if state:
-            raise ConfigError(
-                f"{run_dir} holds a run's state ({', '.join(state)}) but no config.json, so "
-                f"which experiment it belongs to is unknown; {hint}"
-            )
-        return exp, False
-    try:
-        stored = resolve_experiment(json.loads(config_path.read_text()))
-    except (OSError, ValueError) as exc:  # ConfigError is a ValueError
-        raise ConfigError(f"{config_path}: not a usable experiment ({exc}); {hint}") from exc
-    problems = document_differences(stored.document, exp.document)
-    if run_id_given is not None and run_id_given != stored.run_id:
-        problems.insert(0, f"run id: {stored.run_id} in the run directory, {run_id_given} now")
-    if problems:
-        more = f"; and {len(problems) - 6} more" if len(problems) > 6 else ""
-        shown = "; ".join(problems[:6]) + more
-        raise ConfigError(f"{run_dir} holds a partial run of another experiment ({shown}); {hint}")
-    if stored.sim.realtime and any((run_dir / n).exists() for n in RESUME_STATE):
-        raise ConfigError(
-            f"{run_dir} holds a partial realtime run, which cannot resume (the wall clock does "
-            f"not checkpoint the training env); {hint}"
-        )
-    if stored.sim.train_envs > 1:
-        raise ConfigError(
-            f"{run_dir} holds a partial run: a run with train_envs > 1 cannot be resumed (no "
-            "checkpoints); rerun with --fresh"
-        )
-    return stored, True
-
-
-def resume_note(run_dir: Path, exp: Experiment) -> str:
-    """One line on where a resumed run picks up (the simulator's checkpoint and action log)."""
-    from services.simulator.journal import ACTION_LOG, ActionLog, latest_checkpoint
-
-    total = sum(t.steps for t in exp.sim.schedule.subtasks)
-    head = f"trackshift up: resuming run {exp.run_id} in {run_dir}"
-    ckpt = latest_checkpoint(run_dir / "state") if (run_dir / "state").is_dir() else None
-    if ckpt is None:
-        return f"{head}: no checkpoint yet, training starts at step 0 of {total}"
-    _, _, step, seq = ckpt.stem.split("-")
-    logged = sum(1 for s, _ in ActionLog.read(run_dir / "state" / ACTION_LOG) if s >= int(seq))
-    where = int(step) + logged
-    files = (("learner", LEARNER_FILE), ("evaluator", EVALUATOR_FILE))
-    others = [name for name, path in files if (run_dir / path).is_file()]
-    them = f"; the {' and the '.join(others)} from their own checkpoints" if others else ""
-    return (
-        f"{head}: training from step {where} of {total} (simulator checkpoint at step "
-        f"{int(step)} + {logged} logged actions){them}"
-    )
 
 
 @dataclass
@@ -579,9 +432,7 @@ def stall_message(
             f"training at step {progress.step:,} of {total_steps:,} (sub-task "
             f"{progress.subtask + 1}, {stats}), {evals}"
         )
-    return (
-        f"trackshift up: no progress for {timeout:g} s: {where}; stopped; see {run_dir / 'logs'}/"
-    )
+    return f"trackshift up: no progress for {timeout:g} s: {where}; stopped; see {run_dir / LOGS}/"
 
 
 def check_counts(args: argparse.Namespace) -> None:
@@ -597,15 +448,6 @@ def check_counts(args: argparse.Namespace) -> None:
         raise ConfigError(
             f"--stall-timeout: seconds >= 0 (0 disables the watchdog), got {args.stall_timeout:g}"
         )
-
-
-def service_lock_owners(run_dir: Path) -> list[str]:
-    """The services whose lock files are in ``run_dir`` (held or left behind)."""
-    try:
-        names = sorted(p.name for p in run_dir.iterdir() if is_lock_file(p.name))
-    except OSError:
-        return []
-    return [n[1 : -len(".lock")] for n in names if n != ".up.lock"]
 
 
 @dataclass
@@ -633,7 +475,7 @@ def prepare(args: argparse.Namespace) -> Plan | int:
             float(args.stall_timeout) if args.stall_timeout is not None else stall_timeout(doc)
         )
         run_dir = Path(args.run_dir or Path("runs") / exp.run_id).resolve()
-        results_path = run_dir / "results.json"
+        results_path = run_dir / RESULTS
         if args.fresh:
             check_clearable(run_dir)  # a foreign directory is refused before we write to it
         elif run_dir.exists() and not run_dir.is_dir():
@@ -654,10 +496,9 @@ def prepare(args: argparse.Namespace) -> Plan | int:
             raise ConfigError(f"--run-dir: cannot lock {lock.path}: {exc}") from exc
         # A service started by hand on this directory (any shard count): ours would be
         # refused one by one, and --fresh must not clear files it is writing.
-        for owner in service_lock_owners(run_dir):
-            busy = probe(run_dir, owner)
-            if busy is not None:
-                raise busy
+        busy = in_use(run_dir)
+        if busy is not None:
+            raise busy
         if args.fresh:
             if clear_run_dir(run_dir):
                 print(f"trackshift up: --fresh: cleared {run_dir}", file=sys.stderr)
@@ -689,13 +530,13 @@ def main(argv: Sequence[str] | None = None) -> int:
 def supervise(args: argparse.Namespace, exp: Experiment, run_dir: Path, stall_s: float) -> int:
     """Start the services, restart those that stop before the run ended, stop a stalled run,
     report; the exit code."""
-    results_path = run_dir / "results.json"
+    results_path = run_dir / RESULTS
     run_dir.mkdir(parents=True, exist_ok=True)
-    config_path = run_dir / "config.json"
+    config_path = run_dir / CONFIG
     atomic_write_json(config_path, exp.document)
     names = service_names(exp.sim.sim_processes)
     cmds, monitor_eps = service_commands(config_path, run_dir, args.listen, exp.sim.sim_processes)
-    services = [Service(n, cmds[n], run_dir / "logs" / f"{n}.log") for n in names]
+    services = [Service(n, cmds[n], log_path(run_dir, n)) for n in names]
     # Several training envs keep no checkpoints: a restarted service could not catch up.
     restarts = args.restarts if exp.sim.train_envs == 1 else 0
     say = (lambda *_: None) if args.quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
@@ -807,10 +648,10 @@ def supervise(args: argparse.Namespace, exp: Experiment, run_dir: Path, stall_s:
         code = next(s.proc.returncode for s in services if s.name == name and s.proc)
         how = "exit 0 before the run ended" if name in early else _describe_exit(code)
         print(
-            f"trackshift up: the {name} failed ({how}); see {run_dir / 'logs' / name}.log",
+            f"trackshift up: the {name} failed ({how}); see {log_path(run_dir, name)}",
             file=sys.stderr,
         )
-        _tail(run_dir / "logs" / f"{name}.log")
+        _tail(log_path(run_dir, name))
     if interrupted:
         return 130
     if failed or not results_path.exists():
@@ -843,7 +684,7 @@ def _service_report(run_dir: Path, services: list[Service]) -> list[str]:
     lines = []
     for svc in services:
         try:
-            stats = json.loads((run_dir / "stats" / f"{svc.name}.json").read_text())
+            stats = json.loads(stats_path(run_dir, svc.name).read_text())
         except (OSError, ValueError):
             stats = {}
         rejected = stats.get("rejected", {})

@@ -15,7 +15,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-RECORDINGS_DIR = "recordings"
+from trackshift.run.rundir import RECORDINGS
 
 
 def find_recordings(run_dir: Path) -> list[Path]:
@@ -32,8 +32,8 @@ def find_recordings(run_dir: Path) -> list[Path]:
         return [run_dir]
     if not run_dir.is_dir():
         raise FileNotFoundError(f"no such run directory: {run_dir}")
-    folder = run_dir / RECORDINGS_DIR
-    if not folder.is_dir() and run_dir.name == RECORDINGS_DIR:
+    folder = run_dir / RECORDINGS
+    if not folder.is_dir() and run_dir.name == RECORDINGS:
         folder = run_dir
     files = sorted(p for p in folder.glob("*.rrd") if p.is_file())
     if not files:
