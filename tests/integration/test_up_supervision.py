@@ -24,8 +24,9 @@ from services.common.runlock import RunLock, lock_path, probe
 from tests.integration.conftest import ROOT
 from trackshift.experiment import resolve_experiment
 from trackshift.run import up
+from trackshift.run.monitor import Monitor, Progress
 from trackshift.run.rundir import check_clearable, clear_run_dir, document_differences
-from trackshift.run.up import Monitor, Progress, Watchdog, stall_message
+from trackshift.run.watchdog import Watchdog, stall_message
 
 CONFIG = """
 [experiment]

@@ -38,18 +38,16 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
-import os
-import queue
 import signal
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
 
-from protocol.keys import TRAIN_ENV, Keys, simulator_service
+from protocol.keys import simulator_service
 from services.common.config_file import (
     MAX_SEED,
     MAX_STEPS,
@@ -71,9 +69,9 @@ from services.common.runtime import (
 )
 from services.common.statefile import StateFileError
 from trackshift.experiment import Experiment, resolve_experiment
+from trackshift.run.monitor import Monitor, Progress
 from trackshift.run.rundir import (
     CONFIG,
-    LOGS,
     RESULTS,
     check_clearable,
     clear_run_dir,
@@ -83,6 +81,7 @@ from trackshift.run.rundir import (
     resume_note,
     stats_path,
 )
+from trackshift.run.watchdog import DISK_POLL_S, Watchdog, disk_signature, stall_message
 
 SERVICES = ("simulator", "learner", "evaluator")
 """The services of a one-simulator run, in start order (see :func:`service_names`)."""
@@ -257,182 +256,6 @@ def service_commands(
             argv += ["--connect", endpoints[other]]
         cmds[name] = argv
     return cmds, [endpoints[n] for n in names]
-
-
-@dataclass
-class Progress:
-    """What the monitor has heard, for the progress line and the stall watchdog."""
-
-    step: int = 0
-    subtask: int = 0
-    epsilon: float = 1.0
-    rate: float = 0.0
-    returns: list[float] = field(default_factory=list)
-    subtask_count: int = 0
-    track: str = ""
-    evals: int = 0
-    done: bool = False
-    training_done: bool = False
-    """The simulator said the schedule is done (its ``schedule_done`` event)."""
-    stats_at: float | None = None
-    """When (``time.monotonic``) the learner's last stats arrived; None before any."""
-    eval_moves: int = 0
-    """Evaluation commands seen that differ from the one before (a re-sent one is no step)."""
-
-    def line(self) -> str:
-        mean = sum(self.returns) / len(self.returns) if self.returns else float("nan")
-        return (
-            f"sub-task {self.subtask + 1}/{self.subtask_count or '?'} {self.track:<8} "
-            f"step {self.step:>7}  eps {self.epsilon:.3f}  {self.rate:7.0f} steps/s  "
-            f"recent returns {mean:8.2f}  evaluations {self.evals}/{self.subtask_count or '?'}"
-        )
-
-    def signature(self) -> tuple[Any, ...]:
-        """Everything that changes when the run moves (the watchdog compares these)."""
-        return (self.step, self.subtask, self.evals, self.done, self.training_done,
-                self.eval_moves)  # fmt: skip
-
-
-class Monitor:
-    """A Zenoh session of `up`'s own, listening to stats, events and results."""
-
-    def __init__(self, run_id: str, connect: list[str]) -> None:
-        from protocol.session import open_session, zenoh_config
-
-        self.keys = Keys(run_id)
-        self.inbox: queue.Queue[tuple[str, bytes]] = queue.Queue()
-        self.session = open_session(zenoh_config(connect=connect), retries=20)
-        k = self.keys
-        self._last_eval_cmd = b""
-        self._eval_moves = 0
-
-        def push(kind: str) -> Any:
-            return lambda s: self.inbox.put((kind, s.payload.to_bytes()))
-
-        def eval_cmd(sample: Any) -> None:
-            # One per evaluation step: only compared, never queued or decoded. The evaluation
-            # after training can run for long with nothing else to show that it moves.
-            payload = sample.payload.to_bytes()
-            if payload != self._last_eval_cmd:
-                self._last_eval_cmd = payload
-                self._eval_moves += 1
-
-        self.subs = [
-            self.session.declare_subscriber(k.stats(), push("stats")),
-            self.session.declare_subscriber(k.subtask(TRAIN_ENV), push("subtask")),
-            self.session.declare_subscriber(k.any_eval_result(), push("result")),
-            self.session.declare_subscriber(k.eval_done(), push("done")),
-            self.session.declare_subscriber(f"{k.root}/sim/eval-$*/cmd", eval_cmd),
-        ]
-
-    def drain(self, progress: Progress) -> None:
-        from protocol.codec import decode
-        from protocol.errors import ProtocolError
-        from protocol.messages import EvalResult, LearnerStats, RunDone, SubtaskEvent
-
-        progress.eval_moves = self._eval_moves
-        while True:
-            try:
-                kind, payload = self.inbox.get_nowait()
-            except queue.Empty:
-                return
-            try:
-                if kind == "stats":
-                    s = decode(payload, LearnerStats)
-                    progress.step, progress.subtask = s.step, s.subtask
-                    progress.epsilon, progress.rate = s.epsilon, s.steps_per_s
-                    progress.returns = list(s.recent_returns)
-                    progress.stats_at = time.monotonic()
-                elif kind == "subtask":
-                    e = decode(payload, SubtaskEvent)
-                    progress.subtask_count = e.count
-                    if e.kind == "start":
-                        progress.subtask, progress.track = e.index, e.track
-                    elif e.kind == "schedule_done":
-                        progress.training_done = True
-                elif kind == "result":
-                    decode(payload, EvalResult)
-                    progress.evals += 1
-                elif kind == "done":
-                    decode(payload, RunDone)
-                    progress.done = True
-            except ProtocolError:
-                continue  # the services count rejections; the monitor only shows progress
-
-    def close(self) -> None:
-        for s in self.subs:
-            s.undeclare()
-        self.session.close()
-
-
-WATCHED = ("state", "traces", "checkpoints", "snapshots")
-"""Run-directory folders whose files change as a run moves: the simulator's checkpoints and
-action log, the evaluator's state after each evaluation, traces, the learner's checkpoint and
-snapshots."""
-DISK_POLL_S = 2.0
-"""How often the watchdog looks at the run directory."""
-
-
-def disk_signature(run_dir: Path) -> tuple[tuple[int, int, int], ...]:
-    """(files, newest mtime in ns, total size) of each folder in `WATCHED`: it changes
-    whenever a service writes there."""
-    out = []
-    for name in WATCHED:
-        count = newest = size = 0
-        with contextlib.suppress(OSError), os.scandir(run_dir / name) as entries:
-            for entry in entries:
-                with contextlib.suppress(OSError):  # removed meanwhile
-                    st = entry.stat()
-                    count += 1
-                    newest = max(newest, st.st_mtime_ns)
-                    size += st.st_size
-        out.append((count, newest, size))
-    return tuple(out)
-
-
-class Watchdog:
-    """When the run last moved: any change of what it is shown resets the clock.
-
-    :param timeout: seconds without a change after which the run counts as stalled (0: never).
-    :param clock: the time source (``time.monotonic``).
-    """
-
-    def __init__(self, timeout: float, clock: Callable[[], float] = time.monotonic) -> None:
-        self.timeout = timeout
-        self.clock = clock
-        self.moved_at = clock()
-        self.seen: Any = None
-
-    def observe(self, signature: Any) -> None:
-        if signature != self.seen:
-            self.seen = signature
-            self.moved_at = self.clock()
-
-    def idle_s(self) -> float:
-        return self.clock() - self.moved_at
-
-    def stalled(self) -> bool:
-        return self.timeout > 0 and self.idle_s() >= self.timeout
-
-
-def stall_message(
-    progress: Progress, total_steps: int, timeout: float, run_dir: Path, now: float
-) -> str:
-    """What `up` says when its watchdog stops a run: which part stalled, where."""
-    evals = f"{progress.evals} of {progress.subtask_count or '?'} evaluations done"
-    if progress.training_done or (total_steps and progress.step >= total_steps):
-        where = f"training done ({total_steps:,} steps), evaluation stalled with {evals}"
-    else:
-        stats = (
-            "no learner stats yet"
-            if progress.stats_at is None
-            else f"last learner stats {now - progress.stats_at:.0f} s ago"
-        )
-        where = (
-            f"training at step {progress.step:,} of {total_steps:,} (sub-task "
-            f"{progress.subtask + 1}, {stats}), {evals}"
-        )
-    return f"trackshift up: no progress for {timeout:g} s: {where}; stopped; see {run_dir / LOGS}/"
 
 
 def check_counts(args: argparse.Namespace) -> None:
