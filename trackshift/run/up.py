@@ -36,16 +36,14 @@ not restarted (the run fails), and a partial run directory of it is refused unle
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import signal
-import subprocess
 import sys
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO, Any
+from typing import Any
 
 from protocol.keys import simulator_service
 from services.common.config_file import (
@@ -81,6 +79,7 @@ from trackshift.run.rundir import (
     resume_note,
     stats_path,
 )
+from trackshift.run.supervisor import Child, describe_exit
 from trackshift.run.watchdog import DISK_POLL_S, Watchdog, disk_signature, stall_message
 
 SERVICES = ("simulator", "learner", "evaluator")
@@ -187,43 +186,6 @@ def experiment_document(args: argparse.Namespace) -> dict[str, Any]:
     if args.algorithm:
         doc = merge(doc, {"learner": {"algorithm": args.algorithm}})
     return doc
-
-
-@dataclass
-class Service:
-    name: str
-    argv: list[str]
-    log_path: Path
-    proc: subprocess.Popen[bytes] | None = None
-    log: IO[bytes] | None = None
-    restarts: int = 0
-
-    def start(self) -> None:
-        self.log_path.parent.mkdir(parents=True, exist_ok=True)
-        self.log = open(self.log_path, "ab")  # noqa: SIM115 (closed in stop())
-        # Its own process group: Ctrl-C reaches `up`, which stops the services in order. And
-        # should `up` itself die (even by SIGKILL), the kernel sends the service SIGTERM.
-        self.proc = subprocess.Popen(
-            self.argv,
-            stdout=self.log,
-            stderr=subprocess.STDOUT,
-            start_new_session=True,
-            preexec_fn=_terminate_with_parent,
-        )
-
-    def stop(self, timeout: float = 10.0) -> None:
-        if self.proc is not None and self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-            # A suspended one (SIGSTOP, a stray Ctrl-Z) could act on it only when resumed.
-            self.proc.send_signal(signal.SIGCONT)
-            try:
-                self.proc.wait(timeout)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
-        if self.log is not None:
-            self.log.close()
-            self.log = None
 
 
 def service_commands(
@@ -359,7 +321,7 @@ def supervise(args: argparse.Namespace, exp: Experiment, run_dir: Path, stall_s:
     atomic_write_json(config_path, exp.document)
     names = service_names(exp.sim.sim_processes)
     cmds, monitor_eps = service_commands(config_path, run_dir, args.listen, exp.sim.sim_processes)
-    services = [Service(n, cmds[n], log_path(run_dir, n)) for n in names]
+    services = [Child(n, cmds[n], log_path(run_dir, n)) for n in names]
     # Several training envs keep no checkpoints: a restarted service could not catch up.
     restarts = args.restarts if exp.sim.train_envs == 1 else 0
     say = (lambda *_: None) if args.quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
@@ -410,7 +372,7 @@ def supervise(args: argparse.Namespace, exp: Experiment, run_dir: Path, stall_s:
                     continue
                 svc.restarts += 1
                 # Always shown, --quiet or not: a crash is news even when it is mended.
-                how = "exit 0 before the run ended" if code == 0 else _describe_exit(code)
+                how = "exit 0 before the run ended" if code == 0 else describe_exit(code)
                 print(
                     f"trackshift up: the {svc.name} stopped ({how}); "
                     f"restarting it ({svc.restarts}/{restarts})",
@@ -469,7 +431,7 @@ def supervise(args: argparse.Namespace, exp: Experiment, run_dir: Path, stall_s:
         print(f"trackshift up: not restarted: {NO_RESTART}", file=sys.stderr)
     for name in failed:
         code = next(s.proc.returncode for s in services if s.name == name and s.proc)
-        how = "exit 0 before the run ended" if name in early else _describe_exit(code)
+        how = "exit 0 before the run ended" if name in early else describe_exit(code)
         print(
             f"trackshift up: the {name} failed ({how}); see {log_path(run_dir, name)}",
             file=sys.stderr,
@@ -502,7 +464,7 @@ def _check_listen(endpoints: Sequence[str]) -> None:
         raise ConfigError(str(exc)) from None
 
 
-def _service_report(run_dir: Path, services: list[Service]) -> list[str]:
+def _service_report(run_dir: Path, services: list[Child]) -> list[str]:
     """Restarts and rejected messages per service, from their stats files."""
     lines = []
     for svc in services:
@@ -518,25 +480,6 @@ def _service_report(run_dir: Path, services: list[Service]) -> list[str]:
             + (f" ({detail})" if detail else "")
         )
     return lines
-
-
-def _terminate_with_parent() -> None:
-    """In the child before exec: SIGTERM when the parent (`up`) dies (Linux prctl)."""
-    import ctypes
-
-    pr_set_pdeathsig = 1
-    # Not Linux: the services then outlive a killed `up`, as plain child processes do.
-    with contextlib.suppress(OSError, AttributeError):
-        ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, signal.SIGTERM)
-
-
-def _describe_exit(code: int | None) -> str:
-    if code is not None and code < 0:
-        try:
-            return f"killed by {signal.Signals(-code).name}"
-        except ValueError:
-            return f"killed by signal {-code}"
-    return f"exit {code}"
 
 
 def _tail(path: Path, lines: int = 15) -> None:
