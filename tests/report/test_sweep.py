@@ -83,17 +83,25 @@ def test_failures_are_recorded_and_resume_skips_done_runs(tmp_path: Path) -> Non
     state = json.loads((out / "sweep.json").read_text())
     assert [r["status"] for r in state["runs"]] == ["skipped", "skipped", "failed", "failed"]
     assert [r["resumed"] for r in state["runs"]] == [False, False, True, True]
-    # --fresh: the partial (failed) runs are cleared before `up` runs; done runs still skipped
-    marker = out / "broken" / "seed1" / "leftover.txt"
+    # --fresh: the partial (failed) runs are cleared before `up` runs, as `up --fresh` clears
+    # (a directory holding files a run does not write is left alone); done runs still skipped
+    marker = out / "broken" / "seed1" / "state" / "leftover"
+    marker.parent.mkdir()
     marker.write_text("from the failed run")
+    foreign = out / "broken" / "seed2" / "notes.txt"
+    foreign.write_text("not a run's")
     assert Sweep(replace(cfg, fresh=True), say=lambda _m: None).run() == 1
     assert not marker.exists()
-    assert (marker.parent / "config.json").is_file()  # then run again
+    assert (out / "broken" / "seed1" / "config.json").is_file()  # then run again
+    assert foreign.read_text() == "not a run's"
     assert _mtimes(out) == before
     state = json.loads((out / "sweep.json").read_text())
     assert state["fresh"] is True
     assert [r["status"] for r in state["runs"]] == ["skipped", "skipped", "failed", "failed"]
     assert [r["resumed"] for r in state["runs"]] == [False, False, False, False]
+    assert state["runs"][3]["exit_code"] is None
+    assert "holds files a run does not write (notes.txt)" in state["runs"][3]["reason"]
+    assert "choose another --out" in state["runs"][3]["reason"]
 
 
 @pytest.mark.timeout(120)

@@ -8,7 +8,8 @@ ports) writing ``OUT/<preset>/seed<k>/``. The sweep
   checkpoints (the results equal an uninterrupted run's). ``up`` refuses (exit 2, the run
   failed, the differences in its log) a partial run of another experiment, e.g. when the sweep's
   options changed since; ``--fresh`` restores the old behaviour: partial runs are cleared and
-  run from scratch (finished runs are still skipped);
+  run from scratch (finished runs are still skipped), cleared as ``up --fresh`` clears: a
+  directory holding files a run does not write, or in use, is not touched (the run failed);
 - goes on after a failure, recording the exit code and the tail of the run's log in
   ``OUT/sweep.json`` (rewritten atomically at every change, so it survives a crash). Each ``up``
   supervises its run: it restarts a service that crashed or exited early, stops a run without
@@ -17,7 +18,8 @@ ports) writing ``OUT/<preset>/seed<k>/``. The sweep
 - shows progress (runs done / failed / running / pending, elapsed time) on stderr;
 - stops cleanly on Ctrl-C or SIGTERM: each ``up`` gets SIGINT, which makes it stop its services
   in order, and is killed only if it has not exited after a grace period; further signals
-  meanwhile are ignored, so they cannot cut that stop short;
+  meanwhile are ignored, so they cannot cut that stop short; should the sweep be killed, each
+  ``up`` gets SIGTERM and stops the same way;
 - writes the aggregated report (``trackshift report``) into ``OUT/report/``.
 
 Exit status: 0 when every run is done, 1 when some failed, 2 for bad options, 130 on Ctrl-C.
@@ -27,20 +29,20 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import os
 import shlex
-import shutil
 import signal
-import subprocess
 import sys
 import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, Any
+from typing import Any
 
-from services.common.config_file import MAX_SEED, MAX_STEPS
+from services.common.config_file import MAX_SEED, MAX_STEPS, ConfigError
+from services.common.runlock import RunDirInUse, RunLock
 from services.common.runtime import STOP_SIGNALS, atomic_write_json, interrupt_once
+from trackshift.run.rundir import RESULTS, check_clearable, clear_run_dir, in_use
+from trackshift.run.supervisor import Child
 
 SCHEMA = "trackshift.sweep/1"
 MAX_JOBS = 256
@@ -50,6 +52,8 @@ MAX_SEEDS = 1000
 LOG_TAIL_LINES = 25
 STOP_GRACE_S = 30.0
 """How long an interrupted ``up`` may take to stop its three services before it is killed."""
+FRESH_INSTEAD = "choose another --out"
+"""What a refused ``--fresh`` suggests besides removing the directory by hand."""
 
 
 @dataclass(frozen=True)
@@ -135,8 +139,8 @@ class RunState:
     reason: str = ""
     resumed: bool = False
     """Started on a partial run's directory (``up`` resumes it)."""
-    proc: subprocess.Popen[bytes] | None = None
-    log_file: IO[bytes] | None = None
+    child: Child | None = None
+    """Its ``up`` while it runs."""
     t0: float = 0.0
 
     def as_dict(self) -> dict[str, Any]:
@@ -166,11 +170,29 @@ def plan(cfg: SweepConfig) -> list[RunState]:
         for seed in cfg.seeds:
             run_dir = run_dir_of(cfg.out, preset, seed)
             state = RunState(preset, seed, run_dir, cfg.out / "logs" / f"{preset}-seed{seed}.log")
-            if (run_dir / "results.json").is_file():
+            if (run_dir / RESULTS).is_file():
                 state.status = "skipped"
                 state.reason = "results.json exists"
             states.append(state)
     return states
+
+
+def _clear(run_dir: Path) -> str:
+    """``--fresh``: clear a partial run's directory the way ``up --fresh`` does; why not, when it
+    must not be (files a run does not write, or a process using it)."""
+    lock = RunLock(run_dir, "up")
+    try:
+        check_clearable(run_dir, FRESH_INSTEAD)  # before the lock file is written there
+        lock.acquire()  # no `up` may start there while it is cleared
+        busy = in_use(run_dir)
+        if busy is not None:
+            return str(busy)
+        clear_run_dir(run_dir, FRESH_INSTEAD)
+    except (ConfigError, RunDirInUse, OSError) as exc:
+        return str(exc)
+    finally:
+        lock.release()
+    return ""
 
 
 def _tail(path: Path, lines: int = LOG_TAIL_LINES) -> list[str]:
@@ -231,37 +253,37 @@ class Sweep:
     def _start(self, s: RunState) -> None:
         if s.run_dir.exists() and self.cfg.fresh:
             # --fresh: a partial run (no results.json) starts over.
-            shutil.rmtree(s.run_dir)
-        # Otherwise `up` resumes a partial run from its checkpoints (or refuses another
-        # experiment's, naming the differences in the log).
-        s.resumed = s.run_dir.exists()
-        s.log.parent.mkdir(parents=True, exist_ok=True)
+            refused = _clear(s.run_dir)
+            if refused:
+                s.status, s.reason, s.exit_code = "failed", refused, None
+                self.say(f"sweep: {s.preset} seed {s.seed} failed ({refused})")
+                return
+            s.resumed = False
+        else:
+            # `up` resumes a partial run from its checkpoints (or refuses another
+            # experiment's, naming the differences in the log).
+            s.resumed = s.run_dir.exists()
         argv = [*self.cfg.up_command, "--preset", s.preset, "--seed", str(s.seed)]
         argv += ["--run-dir", str(s.run_dir), "--quiet", *self.cfg.overrides()]
-        # Appended to: a resumed run's log keeps the story of its earlier attempts.
-        s.log_file = open(s.log, "ab")  # noqa: SIM115 (closed in _finish)
-        s.log_file.write(("$ " + shlex.join(argv) + "\n").encode())
-        s.log_file.flush()
-        # Its own session: a terminal's Ctrl-C reaches the sweep only, which then stops every
-        # `up` in order (a second SIGINT from the terminal would cut their clean stop short).
-        s.proc = subprocess.Popen(
-            argv, stdout=s.log_file, stderr=subprocess.STDOUT, start_new_session=True
-        )
+        # SIGINT: `up` stops its services in order on it, like on a terminal's Ctrl-C.
+        s.child = Child(f"{s.preset}-seed{s.seed}", argv, s.log, stop_signal=signal.SIGINT)
+        s.child.start(header="$ " + shlex.join(argv) + "\n")
         s.status, s.t0 = "running", time.monotonic()
         if not self.cfg.quiet:
+            assert s.child.proc is not None
             how = "resuming" if s.resumed else "started"
-            self.say(f"sweep: {how} {s.preset} seed {s.seed} (pid {s.proc.pid}) -> {s.run_dir}")
+            pid = s.child.proc.pid
+            self.say(f"sweep: {how} {s.preset} seed {s.seed} (pid {pid}) -> {s.run_dir}")
 
     def _finish(self, s: RunState, code: int) -> None:
         s.exit_code = code
         s.elapsed_s = time.monotonic() - s.t0
-        if s.log_file is not None:
-            s.log_file.close()
-            s.log_file = None
-        s.proc = None
+        if s.child is not None:
+            s.child.close_log()
+            s.child = None
         if self.interrupted:
             s.status, s.reason = "interrupted", "stopped by the sweep (Ctrl-C or SIGTERM)"
-        elif code == 0 and (s.run_dir / "results.json").is_file():
+        elif code == 0 and (s.run_dir / RESULTS).is_file():
             s.status, s.reason = "done", ""
         else:
             s.status = "failed"
@@ -274,7 +296,7 @@ class Sweep:
     def _poll(self) -> bool:
         changed = False
         for s in self.states:
-            if s.proc is not None and (code := s.proc.poll()) is not None:
+            if s.child is not None and (code := s.child.poll()) is not None:
                 self._finish(s, code)
                 changed = True
         return changed
@@ -282,21 +304,15 @@ class Sweep:
     def stop_children(self) -> None:
         """SIGINT every running ``up`` (its clean stop), then kill what outlives the grace."""
         self.interrupted = True
-        running = [s for s in self.states if s.proc is not None]
-        for s in running:
-            assert s.proc is not None
-            with contextlib.suppress(ProcessLookupError):
-                s.proc.send_signal(signal.SIGINT)
-        deadline = time.monotonic() + STOP_GRACE_S
-        for s in running:
-            assert s.proc is not None
-            try:
-                code = s.proc.wait(max(0.1, deadline - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                with contextlib.suppress(ProcessLookupError):
-                    os.killpg(s.proc.pid, signal.SIGKILL)
-                code = s.proc.wait()
-            self._finish(s, code)
+        running = [s.child for s in self.states if s.child is not None]
+        for child in running:
+            child.ask_to_stop()
+        deadline = time.monotonic() + STOP_GRACE_S  # one grace for all: they stop together
+        for s in self.states:
+            if s.child is not None:
+                code = s.child.wait(deadline)
+                assert code is not None  # started
+                self._finish(s, code)
 
     # -- the loop -------------------------------------------------------------------------
     def run(self) -> int:
@@ -314,9 +330,9 @@ class Sweep:
         last_print = 0.0
         with _sigterm_as_interrupt():
             try:
-                while pending or any(s.proc is not None for s in self.states):
+                while pending or any(s.child is not None for s in self.states):
                     changed = False
-                    while pending and sum(s.proc is not None for s in self.states) < cfg.jobs:
+                    while pending and sum(s.child is not None for s in self.states) < cfg.jobs:
                         self._start(pending.pop(0))
                         changed = True
                     changed |= self._poll()
