@@ -12,13 +12,9 @@ import numpy as np
 import pytest
 
 from services.evaluator import blueprint as bp
-from services.evaluator.recording import (
-    RunRecorder,
-    read_contents,
-    repair_recording,
-    verify_recording,
-)
+from services.evaluator.recording import RunRecorder
 from trackshift.tools import view
+from trackshift.tools.rrd import read_contents, repair_recording, verify_recording
 
 REPO = Path(__file__).resolve().parents[2]
 EVAL = "subtask0/straight"

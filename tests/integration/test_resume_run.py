@@ -123,7 +123,7 @@ def test_interrupted_run_resumes_to_the_results_of_an_uninterrupted_one(tmp_path
     assert b["timing"]["train_wall_s"] > wall_before
     assert b["timing"]["train_steps_timed"] == b["timing"]["train_steps"]
     # Both invocations' recordings carry the run's one recording id.
-    from services.evaluator.recording import read_contents
+    from trackshift.tools.rrd import read_contents
 
     rrds = sorted((run_dir / "recordings").glob("*.rrd"))
     assert len(rrds) == 2

@@ -45,7 +45,7 @@ def test_up_writes_results_for_each_qtable_preset(tiny_up, preset) -> None:
     assert (run_dir / "config.json").exists()
     assert (run_dir / LEARNER_FILE).exists()
     # The Rerun recording: valid, with one reward row per training step and every evaluation.
-    from services.evaluator.recording import read_contents, verify_recording
+    from trackshift.tools.rrd import read_contents, verify_recording
 
     (rrd,) = sorted((run_dir / "recordings").glob("*.rrd"))
     ok, message = verify_recording(rrd)

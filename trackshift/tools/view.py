@@ -87,7 +87,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
 
     # Imported here: listing files must not pay for rerun.
-    from services.evaluator.recording import repair_recording, rerun_executable, verify_recording
+    from trackshift.tools.rrd import repair_recording, rerun_executable, verify_recording
 
     if args.repair:
         for path in files:
