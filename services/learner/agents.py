@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from typing import Any, Protocol
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, Protocol
 
-from services.learner.config import LearnerConfig
+from services.learner.registry import Registry
 from services.policy.observation import Observation
 from services.policy.snapshot import PolicyData
+
+if TYPE_CHECKING:  # config.py validates against AGENTS, so it cannot be imported here
+    from services.learner.config import LearnerConfig
 
 
 class Agent(Protocol):
@@ -55,6 +59,44 @@ class Agent(Protocol):
     def load_state_dict(self, state: dict[str, Any]) -> None: ...
 
 
+@dataclass(frozen=True)
+class AgentSpec:
+    """How to build the agent of one ``algorithm``.
+
+    :param make: (config, seed) -> the agent; imports its module when called, so that listing
+        the algorithms costs no torch import.
+    :param strategies: True if the agent takes a replay / continual-learning method from
+        :data:`services.learner.strategies.STRATEGIES`; False: it learns from the current
+        transition only and its method must be "none".
+    """
+
+    make: Callable[[LearnerConfig, int], Agent]
+    strategies: bool
+
+
+def _qtable(config: LearnerConfig, seed: int) -> Agent:
+    from services.learner.qtable import QTableAgent
+
+    return QTableAgent(config, seed)
+
+
+def _deep(config: LearnerConfig, seed: int) -> Agent:
+    from services.learner.dqn import DQNAgent  # torch only for deep agents
+
+    return DQNAgent(config, seed)
+
+
+AGENTS: Registry[AgentSpec] = Registry(
+    "algorithm",
+    {
+        "qtable": AgentSpec(_qtable, strategies=False),
+        "dqn": AgentSpec(_deep, strategies=True),
+        "double": AgentSpec(_deep, strategies=True),
+    },
+)
+"""algorithm -> how to build its agent; the values ``algorithm`` may take."""
+
+
 def make_agent(config: LearnerConfig, seed: int) -> Agent:
     """The agent ``config.algorithm`` names (validated first).
 
@@ -63,10 +105,4 @@ def make_agent(config: LearnerConfig, seed: int) -> Agent:
     :raises ConfigError: if the config is invalid.
     """
     config.validate()
-    if config.algorithm == "qtable":
-        from services.learner.qtable import QTableAgent
-
-        return QTableAgent(config, seed)
-    from services.learner.dqn import DQNAgent  # torch only for deep agents
-
-    return DQNAgent(config, seed)
+    return AGENTS[config.algorithm].make(config, seed)

@@ -7,15 +7,15 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Mapping
+from collections.abc import Collection, Mapping
 from dataclasses import dataclass, fields
 from typing import Any
 
-ALGORITHMS = ("qtable", "dqn", "double")
+from services.learner.agents import AGENTS
+from services.learner.epsilon import SCHEDULES
+
 QTABLE_UPDATES = ("watkins", "speedy")
 SPEEDY_ALPHAS = ("constant", "azar")
-METHODS = ("none", "er", "gem", "agem", "nsr")
-EPSILON_SCHEDULES = ("inverse-task",)
 LATER_FIELDS: dict[str, Any] = {"act_first": False, "reference_period": 1}
 """Fields a stored checkpoint's config may lack, each with the value its absence means: a
 checkpoint whose config lacks one was made with that value (see :func:`checkpoint_config`)."""
@@ -29,17 +29,15 @@ INT_RANGES: dict[str, tuple[int, int]] = {
     "repeat_update": (1, 100),
     # A transition holds two frame stacks (3 kB with 3 frames): 10**6 of them are 3 GB.
     "buffer_size": (1, 1_000_000),
-    "memory_batch_size": (0, 4096),
-    "reference_period": (1, MAX_PERIOD),
-    "nsr_rescore_period": (1, MAX_PERIOD),
     "target_update_period": (1, MAX_PERIOD),
     "frame_stack": (1, 16),
     "torch_threads": (1, 256),
     "snapshot_period": (0, MAX_PERIOD),
     "checkpoint_period": (0, MAX_PERIOD),
 }
-"""The range of every integer field (the upper bounds are typo guards: a stray digit must not
-allocate gigabytes or make a period that never comes)."""
+"""The range of every integer field but the methods' own, which their strategies check (the
+upper bounds are typo guards: a stray digit must not allocate gigabytes or make a period that
+never comes)."""
 
 
 class ConfigError(ValueError):
@@ -55,7 +53,8 @@ class LearnerConfig:
     """Everything that defines a learner. Defaults are the paper's DQN + ER baseline."""
 
     algorithm: str = "dqn"
-    """"qtable" (33-state table), "dqn" (plain target) or "double" (double-DQN target)."""
+    """A key of ``agents.AGENTS``: "qtable" (33-state table), "dqn" (plain target) or "double"
+    (double-DQN target)."""
     qtable_update: str = "watkins"
     """Q-table update rule: "watkins" (original) or "speedy" (Azar et al. 2011)."""
     speedy_alpha: str = "constant"
@@ -73,7 +72,8 @@ class LearnerConfig:
     repeat_update: int = 1
     """Gradient updates per environment step (paper: 1 without CL, 3 with CL)."""
     method: str = "er"
-    """Replay / continual-learning method: "none", "er", "gem", "agem" or "nsr" (NSR+)."""
+    """Replay / continual-learning method, a key of ``strategies.STRATEGIES``: "none", "er",
+    "gem", "agem", "nsr" (NSR+), "ewc" (online EWC on ER)."""
     buffer_size: int = 10_000
     """Memory size M in transitions (paper: ER 10,000 / 30,000; GEM, A-GEM, NSR+ 1,000 / 3,000)."""
     memory_strength: float = 0.5
@@ -97,7 +97,8 @@ class LearnerConfig:
     paper names no target network; 500 steps is short against a 50,000-step sub-task and long
     against the horizon of gamma = 0.75 (about 4 steps), as common DQN settings are."""
     epsilon_schedule: str = "inverse-task"
-    """Exploration schedule: "inverse-task" (1/t at sub-task t, then multiplicative decay)."""
+    """Exploration schedule, a key of ``epsilon.SCHEDULES``: "inverse-task" (1/t at sub-task t,
+    then multiplicative decay)."""
     epsilon_min: float = 0.005
     """Exploration floor (paper: 0.005)."""
     epsilon_decay: float = 0.001
@@ -118,6 +119,11 @@ class LearnerConfig:
     step and the two network hops. The action is then chosen with the weights (Q-table) and
     epsilon from before that transition's update: one update of staleness in acting, as Ape-X
     style actors have. False (the default) is the paper's order: learn, then act."""
+    method_settings: dict[str, Any] = dataclasses.field(default_factory=dict)
+    """The settings ``method``'s strategy declares in its ``settings`` dataclass (e.g. EWC's
+    ``ewc_lambda``), by name; one absent takes its default. They are flat keys beside the fields
+    above in a mapping, TOML and :meth:`to_dict`; :meth:`from_mapping` fills in every default, so
+    that a config built by it lists them all."""
 
     @classmethod
     def from_mapping(
@@ -131,19 +137,27 @@ class LearnerConfig:
         """
         if not isinstance(data, Mapping):
             raise ConfigError("learner", f"expected a mapping, got {type(data).__name__}")
-        known = {f.name: f for f in fields(cls)}
-        values = (base or cls()).to_dict()
+        known = _field_types()
+        start = base or cls()
+        values = {k: v for k, v in start.to_dict().items() if k in known}
+        others: dict[str, Any] = {}
         for key, value in data.items():
-            if key not in known:
-                raise ConfigError(str(key), f"unknown learner field; known: {', '.join(known)}")
-            values[key] = _coerce(key, known[key].type, value)
+            if key in known:
+                values[key] = _coerce(key, known[key], value)
+            else:
+                others[str(key)] = value
+        values["method_settings"] = _method_settings(
+            values["algorithm"], values["method"], others, start.method_settings
+        )
         config = cls(**values)
         config.validate()
         return config
 
     def to_dict(self) -> dict[str, Any]:
-        """The config as a plain dict (JSON-able)."""
-        return dataclasses.asdict(self)
+        """The config as a plain flat dict (JSON-able): the fields, then the method's settings."""
+        values = dataclasses.asdict(self)
+        settings = values.pop("method_settings")
+        return {**values, **settings}
 
     def replace(self, **changes: Any) -> LearnerConfig:
         """A validated copy with ``changes`` applied (same checks as :meth:`from_mapping`)."""
@@ -154,28 +168,16 @@ class LearnerConfig:
 
         :raises ConfigError: naming the first invalid field.
         """
-        _choice("algorithm", self.algorithm, ALGORITHMS)
+        _choice("algorithm", self.algorithm, AGENTS)
         _choice("qtable_update", self.qtable_update, QTABLE_UPDATES)
         _choice("speedy_alpha", self.speedy_alpha, SPEEDY_ALPHAS)
-        _choice("method", self.method, METHODS)
-        _choice("epsilon_schedule", self.epsilon_schedule, EPSILON_SCHEDULES)
-        for name in ("lr", "gamma", "memory_strength", "replay_ratio", "epsilon_min",
-                     "epsilon_decay", "huber_delta"):  # fmt: skip
-            value = getattr(self, name)
-            if (
-                isinstance(value, bool)
-                or not isinstance(value, int | float)
-                or not math.isfinite(value)
-            ):
-                raise ConfigError(name, f"must be a finite number, got {value!r}")
+        _choice("epsilon_schedule", self.epsilon_schedule, SCHEDULES)
+        for name in ("lr", "gamma", "epsilon_min", "epsilon_decay", "huber_delta"):
+            check_number(name, getattr(self, name))
         if self.lr <= 0:
             raise ConfigError("lr", f"must be > 0, got {self.lr}")
         if not 0 <= self.gamma < 1:
             raise ConfigError("gamma", f"must be in [0, 1), got {self.gamma}")
-        if self.memory_strength < 0:
-            raise ConfigError("memory_strength", f"must be >= 0, got {self.memory_strength}")
-        if self.replay_ratio < 0:
-            raise ConfigError("replay_ratio", f"must be >= 0, got {self.replay_ratio}")
         if not 0 <= self.epsilon_min <= 1:
             raise ConfigError("epsilon_min", f"must be in [0, 1], got {self.epsilon_min}")
         if not 0 <= self.epsilon_decay < 1:
@@ -183,23 +185,97 @@ class LearnerConfig:
         if self.huber_delta <= 0:
             raise ConfigError("huber_delta", f"must be > 0, got {self.huber_delta}")
         for name, (low, high) in INT_RANGES.items():
-            value = getattr(self, name)
-            if not isinstance(value, int) or isinstance(value, bool) or not low <= value <= high:
-                raise ConfigError(name, f"must be an integer in {low}..{high}, got {value!r}")
+            check_int(name, getattr(self, name), low, high)
         if not isinstance(self.act_first, bool):
             raise ConfigError("act_first", f"must be true or false, got {self.act_first!r}")
-        if self.algorithm == "qtable" and self.method != "none":
-            raise ConfigError(
-                "method", "Q-tables learn from the current transition only: use 'none'"
-            )
         if self.algorithm == "qtable" and self.lr > 1:
             raise ConfigError("lr", f"a Q-table step size must be in (0, 1], got {self.lr}")
-        if self.method == "er" and self.buffer_size < self.batch_size:
-            raise ConfigError(
-                "buffer_size", f"{self.buffer_size} is smaller than batch_size {self.batch_size}"
-            )
-        if self.method in ("gem", "agem") and self.buffer_size < 3:
-            raise ConfigError("buffer_size", "GEM/A-GEM split the memory over sub-tasks: use >= 3")
+        if not AGENTS[self.algorithm].strategies:
+            if self.method != "none":
+                raise ConfigError(
+                    "method", "Q-tables learn from the current transition only: use 'none'"
+                )
+            if self.method_settings:
+                raise ConfigError(next(iter(self.method_settings)), "unknown learner field")
+            return
+        strategies = _strategies()
+        _choice("method", self.method, strategies)
+        strategy = strategies[self.method]
+        declared = [] if strategy.settings is None else [f.name for f in fields(strategy.settings)]
+        for key in self.method_settings:
+            if key not in declared:
+                raise ConfigError(key, f"not a setting of method {self.method!r}")
+        strategy.check_config(self)
+
+
+def check_number(name: str, value: Any, minimum: float | None = None) -> float:
+    """``value`` of field ``name``, checked to be a finite number >= ``minimum``.
+
+    :raises ConfigError: naming ``name``.
+    """
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise ConfigError(name, f"must be a finite number, got {value!r}")
+    if minimum is not None and value < minimum:
+        raise ConfigError(name, f"must be >= {minimum}, got {value}")
+    return float(value)
+
+
+def check_int(name: str, value: Any, low: int, high: int) -> int:
+    """``value`` of field ``name``, checked to be an integer in low..high.
+
+    :raises ConfigError: naming ``name``.
+    """
+    if not isinstance(value, int) or isinstance(value, bool) or not low <= value <= high:
+        raise ConfigError(name, f"must be an integer in {low}..{high}, got {value!r}")
+    return value
+
+
+def _strategies() -> Mapping[str, Any]:
+    """The method registry, imported when first needed: it pulls in torch, which Q-table
+    configs (and importing this module) must not pay for."""
+    from services.learner.strategies import STRATEGIES
+
+    return STRATEGIES
+
+
+def _field_types() -> dict[str, Any]:
+    """Field name -> annotation of the fields a mapping sets directly."""
+    return {f.name: f.type for f in fields(LearnerConfig) if f.name != "method_settings"}
+
+
+def _method_settings(
+    algorithm: str, method: str, given: Mapping[str, Any], base: Mapping[str, Any]
+) -> dict[str, Any]:
+    """The settings of ``method``: each from ``given``, else ``base``, else its default.
+
+    :raises ConfigError: for a key of ``given`` that is neither a field nor a setting of
+        ``method`` (naming what is known).
+    """
+    declared: dict[str, dataclasses.Field[Any]] = {}
+    owners: dict[str, str] = {}  # setting -> the method declaring it, for the message
+    spec = AGENTS.get(algorithm)
+    if spec is not None and spec.strategies:
+        for name, strategy in _strategies().items():
+            for f in fields(strategy.settings) if strategy.settings is not None else ():
+                owners.setdefault(f.name, name)
+                if name == method:
+                    declared[f.name] = f
+    for key in given:
+        if key in declared:
+            continue
+        if key in owners:
+            raise ConfigError(key, f"a setting of method {owners[key]!r}, not of {method!r}")
+        known = ", ".join([*_field_types(), *declared])
+        raise ConfigError(key, f"unknown learner field; known: {known}")
+    out: dict[str, Any] = {}
+    for name, f in declared.items():
+        if name in given:
+            out[name] = _coerce(name, f.type, given[name])
+        elif name in base:
+            out[name] = base[name]
+        else:
+            out[name] = f.default
+    return out
 
 
 def checkpoint_config(state: Mapping[str, Any]) -> Any:
@@ -211,7 +287,7 @@ def checkpoint_config(state: Mapping[str, Any]) -> Any:
     return {**LATER_FIELDS, **theirs}
 
 
-def _choice(name: str, value: Any, allowed: tuple[str, ...]) -> None:
+def _choice(name: str, value: Any, allowed: Collection[str]) -> None:
     if value not in allowed:
         raise ConfigError(name, f"unknown value {value!r}; expected one of {', '.join(allowed)}")
 

@@ -4,7 +4,8 @@ Reads top to bottom, cleanrl style. Per environment step (``step`` = ``observe``
   1. observe: the new frame is pushed onto the frame stack: transition (s, a, r, s', terminal);
   2. observe: the strategy (none / ER / GEM / A-GEM / NSR+) sees the transition;
   3. learn: ``repeat_update`` times: the strategy builds a batch, Huber loss of Q_online(s, a)
-     against the target, backward, the strategy may project the gradient, plain SGD step;
+     against the target plus the strategy's penalty (if any), backward, the strategy may project
+     the gradient, plain SGD step;
   4. learn: every ``target_update_period`` steps the online weights are copied into the target
      network;
   5. learn: epsilon decays.
@@ -199,8 +200,8 @@ class DQNAgent:
         self.strategy.on_subtask_start(index)
 
     def on_subtask_end(self, index: int) -> None:
-        """Sub-task ``index`` ended: strategy hook."""
-        self.strategy.on_subtask_end(index)
+        """Sub-task ``index`` ended: strategy hook, given the online network."""
+        self.strategy.on_subtask_end(index, self.online)
 
     # -- learning ------------------------------------------------------------------------------
     def step(
@@ -252,6 +253,9 @@ class DQNAgent:
             batch = self.strategy.build_batch(current)
             with conv_backend(len(batch)):
                 loss = self.td_loss(batch).mean()
+                extra = self.strategy.penalty(self.online, batch)
+                if extra is not None:
+                    loss = loss + extra
                 loss_value = float(loss.detach())
                 if not math.isfinite(loss_value):
                     raise DivergenceError(

@@ -8,9 +8,13 @@ epsilon is 1 (as at t = 1).
 
 from __future__ import annotations
 
-from typing import Protocol
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Protocol
 
-from services.learner.config import LearnerConfig
+from services.learner.registry import Registry
+
+if TYPE_CHECKING:  # config.py validates against SCHEDULES, so it cannot be imported here
+    from services.learner.config import LearnerConfig
 
 
 class EpsilonSchedule(Protocol):
@@ -45,8 +49,11 @@ class InverseTaskDecay:
         self.value = v if v > self.minimum else self.minimum
 
 
-SCHEDULES = {"inverse-task": InverseTaskDecay}
-"""name -> schedule class (constructor takes ``minimum`` and ``decay``)."""
+SCHEDULES: Registry[Callable[[float, float], EpsilonSchedule]] = Registry(
+    "epsilon schedule", {"inverse-task": InverseTaskDecay}
+)
+"""name -> schedule class (constructor takes ``minimum`` and ``decay``); the values
+``epsilon_schedule`` may take."""
 
 
 def make_schedule(config: LearnerConfig) -> EpsilonSchedule:

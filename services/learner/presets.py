@@ -14,6 +14,7 @@ speedy preset at 0.5 would repeat the ``qtable`` run bit for bit (a benchmark no
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping
 from typing import Any
 
@@ -23,16 +24,22 @@ _QTABLE = LearnerConfig(algorithm="qtable", lr=0.5, batch_size=1, method="none",
 _ER = LearnerConfig(algorithm="dqn", lr=1e-2, batch_size=16, method="er", buffer_size=10_000)
 _CL = LearnerConfig(algorithm="dqn", lr=1e-2, batch_size=1, repeat_update=3, buffer_size=1_000)
 
+# dataclasses.replace, not LearnerConfig.replace: validating a deep method imports the strategies
+# and so torch, which importing the presets (every CLI command) must not; get_preset validates.
+_variant = dataclasses.replace
+
 PRESETS: dict[str, LearnerConfig] = {
     "qtable": _QTABLE,
-    "qtable-speedy": _QTABLE.replace(qtable_update="speedy", lr=0.1),
+    "qtable-speedy": _variant(_QTABLE, qtable_update="speedy", lr=0.1),
     "dqn-er": _ER,
-    "ddqn-er": _ER.replace(algorithm="double"),
-    "dqn-gem": _CL.replace(method="gem"),
-    "dqn-agem": _CL.replace(method="agem"),
-    "dqn-nsr": _CL.replace(method="nsr"),
+    "ddqn-er": _variant(_ER, algorithm="double"),
+    "dqn-gem": _variant(_CL, method="gem"),
+    "dqn-agem": _variant(_CL, method="agem"),
+    "dqn-nsr": _variant(_CL, method="nsr"),
+    "dqn-ewc": _variant(_ER, method="ewc"),
 }
-"""name -> config; the values are shared, use :func:`get_preset` to get a private copy."""
+"""name -> config (unvalidated, method settings at their defaults); the values are shared, use
+:func:`get_preset` to get a private, validated copy."""
 
 
 def get_preset(name: str, overrides: Mapping[str, Any] | None = None) -> LearnerConfig:

@@ -5,25 +5,30 @@ An agent drives a strategy like this at every environment step (Avalanche-style,
     strategy.on_transition(t)                 # store / score the new transition
     for _ in range(repeat_update):
         batch = strategy.build_batch(current) # what to train on: current, replayed, or both
-        loss = td_loss(batch).mean(); loss.backward()
+        loss = td_loss(batch).mean()
+        extra = strategy.penalty(model, batch)  # a regulariser's term, or None
+        if extra is not None: loss = loss + extra
+        loss.backward()
         strategy.after_backward(model)        # may project model's gradients in place
         optimizer.step()
 
-and calls ``on_subtask_start(index)`` / ``on_subtask_end(index)`` at the known sub-task onsets.
-A method is one file in this package defining a :class:`Strategy` subclass decorated with
-``@register("name")`` (see docs/METHODS.md for a worked example).
+and calls ``on_subtask_start(index)`` / ``on_subtask_end(index, model)`` at the known sub-task
+onsets. A method is one file in this package defining a :class:`Strategy` subclass decorated with
+``@register("name")``, which checks its own config (:meth:`Strategy.check_config`, and
+:attr:`Strategy.settings` for keys of its own); docs/METHODS.md walks through ``ewc.py``.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any, TypeVar
+from typing import Any, ClassVar, TypeVar
 
 import numpy as np
 import torch
 from torch import nn
 
-from services.learner.config import LearnerConfig
+from services.learner.config import MAX_PERIOD, ConfigError, LearnerConfig, check_int
+from services.learner.registry import Registry
 from services.learner.replay import Batch, PartitionedMemory, Transition
 
 TDLoss = Callable[[Batch], torch.Tensor]
@@ -40,6 +45,16 @@ class Strategy:
     """
 
     name = "base"
+    settings: ClassVar[type[Any] | None] = None
+    """A dataclass of the config keys this method adds (names, types and defaults), or None; its
+    values are in ``config.method_settings``. Existing methods' keys are LearnerConfig fields."""
+
+    @classmethod
+    def check_config(cls, config: LearnerConfig) -> None:
+        """Check the method's own config fields and settings (the config checked the rest).
+
+        :raises ConfigError: naming the bad field.
+        """
 
     def __init__(self, config: LearnerConfig, rng: np.random.Generator, td_loss: TDLoss) -> None:
         self.config = config
@@ -57,11 +72,24 @@ class Strategy:
         """The batch of one update (called ``repeat_update`` times per step)."""
         return current
 
+    def penalty(self, model: nn.Module, batch: Batch) -> torch.Tensor | None:
+        """An extra loss term for this update, added to the mean TD loss of ``batch`` before
+        backward (a regulariser on ``model``, the online network), or None for none."""
+        return None
+
     def after_backward(self, model: nn.Module) -> None:
         """Gradients of the update's loss are in ``model``'s ``.grad``; adjust them in place."""
 
-    def on_subtask_end(self, index: int) -> None:
-        """Sub-task ``index`` ended."""
+    def on_subtask_end(self, index: int, model: nn.Module) -> None:
+        """Sub-task ``index`` ended; ``model`` is the online network as it learned the sub-task
+        (read it, e.g. for importance weights and anchors, but leave it and its ``.grad``
+        unchanged), and :meth:`memory_sample` gives the method's recent data."""
+
+    def memory_sample(self, n: int) -> Batch | None:
+        """Up to ``n`` transitions of the method's memory, chosen without drawing from the
+        agent's generator (so that reading the memory does not change the run), or None for a
+        method without one."""
+        return None
 
     def state_dict(self) -> dict[str, Any]:
         """The method's memory and counters (plain dicts of arrays and ints)."""
@@ -76,6 +104,13 @@ class EpisodicMemory(Strategy):
     opened at each known onset, reference gradients of that memory (fresh every
     ``reference_period`` updates, reused in between) and a count of projected updates. The two
     differ in which reference gradients they take and how :meth:`after_backward` projects."""
+
+    @classmethod
+    def check_config(cls, config: LearnerConfig) -> None:
+        check_int("memory_batch_size", config.memory_batch_size, 0, 4096)
+        check_int("reference_period", config.reference_period, 1, MAX_PERIOD)
+        if config.buffer_size < 3:
+            raise ConfigError("buffer_size", "GEM/A-GEM split the memory over sub-tasks: use >= 3")
 
     def __init__(self, config: LearnerConfig, rng: np.random.Generator, td_loss: TDLoss) -> None:
         super().__init__(config, rng, td_loss)
@@ -120,8 +155,9 @@ class EpisodicMemory(Strategy):
         self._ref_age = int(state.get("ref_age", 0))
 
 
-STRATEGIES: dict[str, type[Strategy]] = {}
-"""method name -> Strategy class (filled by ``@register`` as the method modules are imported)."""
+STRATEGIES: Registry[type[Strategy]] = Registry("method")
+"""method name -> Strategy class (filled by ``@register`` as the method modules are imported);
+the values ``method`` may take."""
 
 S = TypeVar("S", bound=type[Strategy])
 
@@ -130,10 +166,8 @@ def register(name: str) -> Callable[[S], S]:
     """Class decorator: add a strategy to :data:`STRATEGIES` under ``name``."""
 
     def deco(cls: S) -> S:
-        if name in STRATEGIES:
-            raise ValueError(f"method {name!r} is registered twice")
+        STRATEGIES.add(name, cls)
         cls.name = name
-        STRATEGIES[name] = cls
         return cls
 
     return deco

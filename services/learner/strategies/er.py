@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from services.learner.config import LearnerConfig
+from services.learner.config import ConfigError, LearnerConfig
 from services.learner.replay import Batch, ReservoirBuffer, Transition
 from services.learner.strategies.base import Strategy, TDLoss, register
 
@@ -16,6 +16,14 @@ from services.learner.strategies.base import Strategy, TDLoss, register
 @register("er")
 class ExperienceReplay(Strategy):
     """Reservoir buffer of ``buffer_size``; mini-batches of ``batch_size`` with replacement."""
+
+    @classmethod
+    def check_config(cls, config: LearnerConfig) -> None:
+        if config.buffer_size < config.batch_size:
+            raise ConfigError(
+                "buffer_size",
+                f"{config.buffer_size} is smaller than batch_size {config.batch_size}",
+            )
 
     def __init__(self, config: LearnerConfig, rng: np.random.Generator, td_loss: TDLoss) -> None:
         super().__init__(config, rng, td_loss)
@@ -26,6 +34,14 @@ class ExperienceReplay(Strategy):
 
     def build_batch(self, current: Batch) -> Batch:
         return self.buffer.sample(self.config.batch_size)
+
+    def memory_sample(self, n: int) -> Batch | None:
+        """Up to ``n`` stored transitions, evenly spaced over the buffer's slots."""
+        size = self.buffer.store.size
+        if size == 0:
+            return None
+        idx = np.unique(np.linspace(0, size - 1, min(n, size)).astype(np.int64))
+        return self.buffer.store.gather(idx)
 
     def state_dict(self) -> dict[str, Any]:
         return {"buffer": self.buffer.state_dict()}

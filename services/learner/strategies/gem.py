@@ -20,6 +20,7 @@ import quadprog
 import torch
 from torch import nn
 
+from services.learner.config import LearnerConfig, check_number
 from services.learner.strategies.base import EpisodicMemory, register
 from services.learner.strategies.grads import get_flat_grad, loss_gradient, set_flat_grad
 
@@ -48,6 +49,11 @@ def project_gem(
 @register("gem")
 class GEM(EpisodicMemory):
     """Per-sub-task memories; the update's gradient is projected when it conflicts with one."""
+
+    @classmethod
+    def check_config(cls, config: LearnerConfig) -> None:
+        super().check_config(config)
+        check_number("memory_strength", config.memory_strength, minimum=0)
 
     def compute_references(self, model: nn.Module) -> torch.Tensor | None:
         past = self.memory.past()

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from services.learner.config import LearnerConfig
+from services.learner.config import MAX_PERIOD, LearnerConfig, check_int, check_number
 from services.learner.replay import Batch, Transition, TransitionStore
 from services.learner.strategies.base import Strategy, TDLoss, register
 
@@ -24,6 +24,11 @@ from services.learner.strategies.base import Strategy, TDLoss, register
 @register("nsr")
 class NSRPlus(Strategy):
     """Loss-ranked rehearsal buffer mixed into every update."""
+
+    @classmethod
+    def check_config(cls, config: LearnerConfig) -> None:
+        check_number("replay_ratio", config.replay_ratio, minimum=0)
+        check_int("nsr_rescore_period", config.nsr_rescore_period, 1, MAX_PERIOD)
 
     def __init__(self, config: LearnerConfig, rng: np.random.Generator, td_loss: TDLoss) -> None:
         super().__init__(config, rng, td_loss)
