@@ -56,7 +56,9 @@ def weights(agent):
     return [p.detach().clone() for p in agent.online.parameters()]
 
 
-@pytest.mark.parametrize("preset", ["dqn-er", "ddqn-er", "dqn-gem", "dqn-agem", "dqn-nsr"])
+@pytest.mark.parametrize(
+    "preset", ["dqn-er", "ddqn-er", "dqn-gem", "dqn-agem", "dqn-nsr", "dqn-ewc"]
+)
 def test_determinism_same_seed_identical_other_seed_differs(preset):
     runs = []
     for seed in (7, 7, 8):
@@ -122,6 +124,7 @@ def test_snapshot_rejects_malformed():
         ("dqn-gem", {}),
         ("dqn-agem", {}),
         ("dqn-nsr", {}),
+        ("dqn-ewc", {"ewc_samples": 8}),
         # a checkpoint between two refreshes must carry the cached reference gradients
         ("dqn-gem", {"reference_period": 4}),
         ("dqn-agem", {"reference_period": 2}),
