@@ -8,6 +8,7 @@ before any Zenoh session opens.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import math
@@ -34,7 +35,9 @@ from services.common.config_file import (
     ConfigError,
     load_document,
 )
+from services.learner import config as learner_config
 from services.learner.config import INT_RANGES, LearnerConfig
+from services.learner.strategies import STRATEGIES
 from services.simulator.tracks import (
     MAX_FILE_BYTES,
     MAX_LENGTH,
@@ -152,8 +155,19 @@ def test_a_schedules_steps_are_bounded() -> None:
 
 
 def test_every_learner_integer_field_has_a_range() -> None:
+    """The config's range, or that of the method the field belongs to (its strategy checks it)."""
     ints = {f for f, v in LearnerConfig().to_dict().items() if type(v) is int}
-    assert ints == set(INT_RANGES)
+    assert set(INT_RANGES) <= ints
+    for name in sorted(ints - set(INT_RANGES)):
+        refused_by = []
+        for method, strategy in STRATEGIES.items():
+            config = dataclasses.replace(LearnerConfig(method=method), **{name: 10**12})
+            try:
+                strategy.check_config(config)
+            except learner_config.ConfigError as error:
+                if error.field == name:
+                    refused_by.append(method)
+        assert refused_by, f"{name}: no range"
 
 
 @pytest.mark.parametrize(

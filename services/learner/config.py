@@ -9,10 +9,13 @@ import dataclasses
 import math
 from collections.abc import Collection, Mapping
 from dataclasses import dataclass, fields
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from services.learner.agents import AGENTS
 from services.learner.epsilon import SCHEDULES
+
+if TYPE_CHECKING:
+    from services.learner.strategies.base import Strategy
 
 QTABLE_UPDATES = ("watkins", "speedy")
 SPEEDY_ALPHAS = ("constant", "azar")
@@ -230,7 +233,7 @@ def check_int(name: str, value: Any, low: int, high: int) -> int:
     return value
 
 
-def _strategies() -> Mapping[str, Any]:
+def _strategies() -> Mapping[str, type[Strategy]]:
     """The method registry, imported when first needed: it pulls in torch, which Q-table
     configs (and importing this module) must not pay for."""
     from services.learner.strategies import STRATEGIES
