@@ -276,6 +276,17 @@ def expect(value: Any, kind: type | tuple[type, ...], where: str) -> Any:
     return value
 
 
+def expect_record(value: Any, kinds: tuple[type, ...], where: str) -> list[Any]:
+    """``value`` when it is a list of ``len(kinds)`` fields, each of its kind (:func:`expect`).
+
+    :raises ValueError: naming ``where`` and the count or the field that is wrong.
+    """
+    expect(value, list, where)
+    if len(value) != len(kinds):
+        raise ValueError(f"{where}: expected {len(kinds)} fields, got {len(value)}")
+    return [expect(v, k, where) for v, k in zip(value, kinds, strict=True)]
+
+
 def expect_dict(value: Any, keys: tuple[str, ...], where: str) -> dict[str, Any]:
     """``value`` when it is a dict holding at least ``keys``.
 

@@ -15,7 +15,7 @@ from typing import Any
 
 from protocol.actions import N_ACTIONS
 from protocol.messages import Frame
-from services.common.statefile import expect, expect_dict
+from services.common.statefile import expect, expect_dict, expect_record
 
 
 @dataclass
@@ -41,14 +41,7 @@ class EpisodeRecord:
 
         :raises ValueError: malformed data.
         """
-        expect(data, list, "episode")
-        if len(data) != 6:
-            raise ValueError(f"episode: expected 6 fields, got {len(data)}")
-        kinds = (int, int, int, int, float, str)
-        subtask, episode, start, length, ret, end = (
-            expect(v, k, "episode") for v, k in zip(data, kinds, strict=True)
-        )
-        return cls(subtask, episode, start, length, ret, end)
+        return cls(*expect_record(data, (int, int, int, int, float, str), "episode"))
 
 
 @dataclass

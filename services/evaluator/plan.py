@@ -11,7 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-from services.common.statefile import expect, expect_dict
+from services.common.statefile import expect, expect_dict, expect_record
 from services.evaluator.metrics import PhaseStats
 
 
@@ -39,10 +39,7 @@ class Cell:
 
         :raises ValueError: malformed data.
         """
-        expect(data, list, "cell")
-        if len(data) != 5:
-            raise ValueError(f"cell: expected 5 fields, got {len(data)}")
-        return cls(*(expect(v, int, "cell") for v in data))
+        return cls(*expect_record(data, (int,) * 5, "cell"))
 
 
 @dataclass
