@@ -26,3 +26,13 @@ class Peers(Protocol):
     def snapshot(self, version: int) -> PolicySnapshot | None:
         """The learner's snapshot of policy ``version``; None: it has none or did not answer."""
         ...
+
+
+class NoPeers:
+    """Peers that never answer: a core on its own (tests, tools that drive one core)."""
+
+    def control(self, request: EnvControl) -> EnvControlReply | None:
+        return None
+
+    def snapshot(self, version: int) -> PolicySnapshot | None:
+        return None

@@ -18,9 +18,16 @@ class Agent(Protocol):
     """The contract of docs/ARCHITECTURE.md "The learner library"."""
 
     kind: str
+    max_pending: int
+    """Transitions ``observe`` may hold before ``learn`` (N for act-first in N envs)."""
 
     @property
     def epsilon(self) -> float: ...
+    @property
+    def updates(self) -> int:
+        """Updates made so far (``repeat_update`` per step for a deep agent)."""
+        ...
+
     def on_subtask_start(self, index: int) -> None: ...
     def on_subtask_end(self, index: int) -> None: ...
     def reset(self, obs: Observation) -> None: ...

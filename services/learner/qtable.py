@@ -66,6 +66,11 @@ class QTableAgent:
     def epsilon(self) -> float:
         return self.schedule.value
 
+    @property
+    def updates(self) -> int:
+        """Updates made so far: one a step."""
+        return self.steps
+
     def on_subtask_start(self, index: int) -> None:
         """Sub-task ``index`` (0-based) begins: epsilon <- 1/(index + 1)."""
         self.schedule.on_subtask_start(index)

@@ -28,7 +28,7 @@ class LearnerSettings:
     """Seed of the agent's generators (exploration, initial weights, replay sampling)."""
     train_envs: int = 1
     """Training envs acted in at once (``[experiment].train_envs``): batched inference, one
-    update per environment step (:mod:`services.learner.rounds`)."""
+    update per environment step (:mod:`services.learner.core`)."""
     total_steps: int | None = None
     """Steps learned from over the whole schedule (every env's); a ``RunDone`` before them is
     refused. None: not known, any ``RunDone`` ends the run."""

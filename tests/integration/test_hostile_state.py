@@ -21,11 +21,12 @@ import pytest
 
 from protocol.keys import Keys
 from services.common import statefile
+from services.common.peers import NoPeers
 from services.common.runtime import atomic_write_json, run_service
 from services.common.statefile import StateFileError
 from services.evaluator.node import EvaluatorNode
 from services.evaluator.settings import resolve as evaluator_settings
-from services.learner.node import LearnerNode
+from services.learner.core import LearnerCore
 from services.learner.presets import get_preset
 from services.learner.settings import LearnerSettings
 from services.learner.settings import resolve as learner_settings
@@ -91,9 +92,9 @@ def test_the_crafted_files_do_run_code_when_unpickled(tmp_path: Path) -> None:
 
 
 # -- each service's resume path ---------------------------------------------------------------
-def learner(run_dir: Path, run: str = RUN, settings: LearnerSettings | None = None) -> LearnerNode:
+def learner(run_dir: Path, run: str = RUN, settings: LearnerSettings | None = None) -> LearnerCore:
     settings = settings or learner_settings(doc(run))
-    return LearnerNode(None, Keys(run), settings, run_dir, LOG)  # type: ignore[arg-type]
+    return LearnerCore(Keys(run), settings, run_dir, LOG, lambda msg: None, NoPeers())
 
 
 def evaluator(run_dir: Path, run: str = RUN) -> EvaluatorNode:
@@ -108,7 +109,7 @@ def simulator(run_dir: Path, seed: int = 1) -> SimulatorNode:
 def resume(service: str, run_dir: Path) -> None:
     """The service's resume path, as its node runs it at start-up."""
     if service == "learner":
-        learner(run_dir)._resume()
+        learner(run_dir).start()
     elif service == "evaluator":
         evaluator(run_dir)._resume()
     else:
@@ -148,7 +149,7 @@ def test_a_crafted_pickle_is_refused_and_never_run(tmp_path: Path, service, name
 def write_real(service: str, run_dir: Path) -> Path:
     """The service's real state file, as a run writes it (after some work for the simulator)."""
     if service == "learner":
-        learner(run_dir)._checkpoint()
+        learner(run_dir).close()
         return run_dir / statefile.LEARNER_FILE
     if service == "evaluator":
         evaluator(run_dir)._checkpoint()
@@ -170,7 +171,7 @@ def test_a_truncated_state_file_is_refused(tmp_path: Path, service) -> None:
     if service == "simulator":
         assert read_runner(path).step_count == 25  # the whole file is good
     else:
-        assert learner(run_dir)._resume() if service == "learner" else evaluator(run_dir)._resume()
+        assert learner(run_dir).start() if service == "learner" else evaluator(run_dir)._resume()
     data = path.read_bytes()
     path.write_bytes(data[: len(data) // 2])
     with pytest.raises(StateFileError) as err:
@@ -185,13 +186,13 @@ def test_a_learner_checkpoint_of_another_run_or_config_is_refused(tmp_path: Path
     run_dir = tmp_path / "run"
     write_real("learner", run_dir)
     with pytest.raises(StateFileError, match="made for another run"):
-        learner(run_dir, run="someone-else")._resume()
+        learner(run_dir, run="someone-else").start()
     with pytest.raises(StateFileError, match="made for another run"):
         learner(run_dir, settings=learner_settings({**doc(), "experiment": {
-            **doc()["experiment"], "preset": "dqn-er"}}))._resume()  # fmt: skip
+            **doc()["experiment"], "preset": "dqn-er"}})).start()  # fmt: skip
     other = LearnerSettings("qtable", get_preset("qtable", {"gamma": 0.5}), 1)
     with pytest.raises(StateFileError, match=r"does not match this learner.*gamma"):
-        learner(run_dir, settings=other)._resume()
+        learner(run_dir, settings=other).start()
 
 
 def test_an_evaluator_state_of_another_run_is_refused(tmp_path: Path) -> None:

@@ -1,7 +1,7 @@
 """``act_first``: observe -> act -> (publish) -> learn instead of observe -> learn -> act.
 
-The agents' ``step`` is ``observe`` + ``learn``; the learner node's frame handling (driven here
-without Zenoh: a scripted frame stream, the commands caught) keeps the paper's order exactly when
+The agents' ``step`` is ``observe`` + ``learn``; the learner's driver (its core, fed a scripted
+frame stream directly, the commands caught) keeps the paper's order exactly when
 the option is off, and with it on acts on the weights from before the frame's update, repeatably,
 through checkpoints and resumes.
 """
@@ -15,15 +15,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from protocol.codec import decode
 from protocol.keys import Keys
-from protocol.messages import Command, Frame
+from protocol.messages import Command, Frame, Message
 from services.common import statefile
+from services.common.peers import NoPeers
 from services.learner.agents import make_agent
 from services.learner.config import ConfigError, LearnerConfig
+from services.learner.core import LearnerCore
 from services.learner.describe import describe
 from services.learner.dqn import DivergenceError
-from services.learner.node import LearnerNode
 from services.learner.presets import get_preset
 from services.learner.settings import LearnerSettings
 from services.policy.observation import Observation
@@ -43,7 +43,7 @@ def config(preset: str, **changes) -> LearnerConfig:
     return get_preset(preset, {**SMALL[preset], **changes})
 
 
-# -- a scripted training stream and the node without Zenoh ------------------------------------
+# -- a scripted training stream and the learner's core ------------------------------------
 def frame_stream(seed: int, subtask_steps: tuple[int, ...] = (24, 24)) -> list[Frame]:
     """Frames as the simulator publishes them (open loop: they do not depend on the actions):
     each sub-task starts with a first frame, episodes end by losing the line (then a reset
@@ -89,31 +89,44 @@ def final(f: Frame) -> bool:
 
 
 class Sink:
-    """A publisher that keeps what is put."""
+    """What a core emits: the commands kept, in order."""
 
     def __init__(self) -> None:
-        self.sent: list[bytes] = []
+        self.sent: list[Command] = []
 
-    def put(self, payload: bytes) -> None:
-        self.sent.append(payload)
-
-
-def make_node(cfg: LearnerConfig, seed: int, run_dir: Path | None = None, every: int = 10**9):
-    node = LearnerNode(
-        None, Keys("act-first"), LearnerSettings("test", cfg, seed), run_dir,
-        logging.getLogger("test.act_first"), checkpoint_every=every,
-    )  # type: ignore[arg-type]  # fmt: skip
-    node.announce_pub = Sink()
-    return node
+    def put(self, msg: Message) -> None:
+        if isinstance(msg, Command):
+            self.sent.append(msg)
 
 
-def feed(node: LearnerNode, frames: list[Frame]) -> dict[int, int]:
-    """The frames through the node's handler in order; the action sent for each seq."""
+def make_node(
+    cfg: LearnerConfig, seed: int, run_dir: Path | None = None, every: int = 10**9, **settings
+) -> LearnerCore:
+    """The learner's core on its own (``settings``: more LearnerSettings fields)."""
+    return LearnerCore(
+        Keys("act-first"), LearnerSettings("test", cfg, seed, **settings), run_dir,
+        logging.getLogger("test.act_first"), Sink().put, NoPeers(), checkpoint_every=every,
+    )  # fmt: skip
+
+
+def give(core: LearnerCore, frame: Frame, sink: Sink, index: int = 0) -> None:
+    """One frame to the core, its commands into ``sink``."""
+    core.emit = sink.put
+    core.on_frame(index, frame)
+
+
+def prev_action(core: LearnerCore, index: int = 0) -> int | None:
+    """The action last commanded in env ``index``, None after a final frame."""
+    command = core.envs[index].command
+    return None if command is None else command.action
+
+
+def feed(node: LearnerCore, frames: list[Frame]) -> dict[int, int]:
+    """The frames through the core in order; the action sent for each seq."""
     sink = Sink()
     for f in frames:
-        node._on_frame(f, sink.put)
-    commands = [decode(p, Command) for p in sink.sent]
-    return {c.frame_seq: c.action for c in commands}
+        give(node, f, sink)
+    return {c.frame_seq: c.action for c in sink.sent}
 
 
 def old_order(agent, frames: list[Frame], taken: dict[int, int] | None = None) -> dict[int, int]:
@@ -197,7 +210,7 @@ def test_observe_and_learn_must_alternate(preset):
     agent.state_dict()
 
 
-# -- the node: the default order is today's, act_first acts before the update ------------------
+# -- the core: the default order is today's, act_first acts before the update ------------------
 @pytest.mark.parametrize("preset", ["qtable", "qtable-speedy", "dqn-er", "dqn-nsr"])
 def test_default_order_gives_exactly_the_old_actions_and_weights(preset):
     frames = frame_stream(5)
@@ -215,13 +228,13 @@ def test_act_first_acts_on_the_weights_from_before_the_frames_update(preset):
     sink = Sink()
     stale_acts = 0
     for f in frames:
-        prev, subtask = node.prev_action, node.subtask
+        prev, subtask = prev_action(node), node.subtask
         learns = prev is not None and not f.first
         before = copy.deepcopy(node.agent)  # the agent as the frame finds it
-        node._on_frame(f, sink.put)
+        give(node, f, sink)
         if f.terminated or f.truncated:
             continue
-        cmd = decode(sink.sent[-1], Command)
+        cmd = sink.sent[-1]
         assert cmd.frame_seq == f.seq
         # The command is what the copy chooses after observing the frame, without learning ...
         if f.subtask != subtask:
@@ -275,7 +288,7 @@ def test_a_resumed_run_continues_as_the_uninterrupted_one(tmp_path, preset, act_
     crashed = make_node(cfg, seed=5, run_dir=tmp_path, every=7)
     assert feed(crashed, frames[:45]) == {s: a for s, a in expected.items() if s < 45}
     resumed = make_node(cfg, seed=99, run_dir=tmp_path, every=7)
-    assert resumed._resume()
+    assert resumed.start()
     assert 0 < resumed.last_seq < 44 and resumed.step % 7 == 0  # a checkpoint, not the crash
     start = resumed.last_seq + 1
     assert feed(resumed, frames[start:]) == {s: a for s, a in expected.items() if s >= start}
@@ -289,9 +302,9 @@ def test_divergence_with_act_first_keeps_the_last_good_checkpoint(tmp_path, monk
     feed(node, frames[:12])
     i = 12  # the next frame the node learns from and answers
     while (
-        node.prev_action is None or frames[i].first or frames[i].terminated or frames[i].truncated
+        prev_action(node) is None or frames[i].first or frames[i].terminated or frames[i].truncated
     ):
-        node._on_frame(frames[i], Sink().put)
+        give(node, frames[i], Sink())
         i += 1
     path = tmp_path / statefile.LEARNER_FILE
     good = path.read_bytes()
@@ -305,11 +318,11 @@ def test_divergence_with_act_first_keeps_the_last_good_checkpoint(tmp_path, monk
     sink = Sink()
     node.step = 4  # this frame's step is a checkpoint step: a diverged one must not be written
     with pytest.raises(DivergenceError):
-        node._on_frame(frames[i], sink.put)
-    assert decode(sink.sent[-1], Command).frame_seq == frames[i].seq  # acted, then diverged
-    assert node.mid_step  # so run() writes no final checkpoint either
+        give(node, frames[i], sink)
+    assert sink.sent[-1].frame_seq == frames[i].seq  # acted, then diverged
+    assert node.mid_step  # so close() writes no final checkpoint either
     assert path.read_bytes() == good
-    assert statefile.load(path, "learner")["node"]["step"] % 5 == 0
+    assert statefile.load(path, "learner")["driver"]["step"] % 5 == 0
 
 
 # -- the config field ----------------------------------------------------------------------------

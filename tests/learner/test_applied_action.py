@@ -15,12 +15,11 @@ from collections.abc import Callable
 
 import pytest
 
-from protocol.codec import decode
-from protocol.messages import Command, Frame
+from protocol.messages import Frame
 from services.learner.agents import make_agent
-from services.learner.node import LearnerNode
+from services.learner.core import LearnerCore
 
-from .test_act_first import Sink, assert_same, config, frame_stream, make_node, old_order
+from .test_act_first import Sink, assert_same, config, frame_stream, give, make_node, old_order
 
 Twist = Callable[[int, int], int | None]
 """(seq of the frame, action commanded for the frame before it) -> the frame's applied_action."""
@@ -38,7 +37,7 @@ def every_fifth_held(seq: int, commanded: int) -> int | None:
     return (commanded + 1) % 9 if seq % 5 == 0 else commanded
 
 
-def drive(node: LearnerNode, frames: list[Frame], twist: Twist) -> tuple[dict[int, int], list]:
+def drive(node: LearnerCore, frames: list[Frame], twist: Twist) -> tuple[dict[int, int], list]:
     """Feed the frames closed loop; the commands per frame seq and the actions the agent was
     given to observe, as (frame seq, commanded, applied on the frame, observed)."""
     sink = Sink()
@@ -57,11 +56,10 @@ def drive(node: LearnerNode, frames: list[Frame], twist: Twist) -> tuple[dict[in
             f = dataclasses.replace(f, applied_action=twist(f.seq, commanded[f.seq - 1]))
         before = len(observed)
         sent = len(sink.sent)
-        node._on_frame(f, sink.put)
+        give(node, f, sink)
         if len(observed) > before:
             log.append((f.seq, commanded[f.seq - 1], f.applied_action, observed[-1]))
-        for payload in sink.sent[sent:]:
-            cmd = decode(payload, Command)
+        for cmd in sink.sent[sent:]:
             commanded[cmd.frame_seq] = cmd.action
     return commanded, log
 
@@ -100,7 +98,7 @@ def test_a_held_action_is_the_one_the_transition_uses_and_is_counted(
 def test_the_count_is_in_the_learner_stats_file(tmp_path) -> None:
     node = make_node(config("qtable"), seed=7, run_dir=tmp_path)
     _cmds, log = drive(node, frame_stream(25), every_fifth_held)
-    node._write_stats()
+    node.close()
     stats = json.loads((tmp_path / "stats" / "learner.json").read_text())
     assert stats["held_actions"] == node.held_actions == sum(x[1] != x[2] for x in log) > 0
 
@@ -131,6 +129,6 @@ def test_the_count_survives_a_checkpoint(tmp_path) -> None:
     node = make_node(cfg, seed=9, run_dir=tmp_path)
     drive(node, frames, every_fifth_held)
     assert node.held_actions > 0
-    node._checkpoint()
+    node.close()
     again = make_node(cfg, seed=9, run_dir=tmp_path)
-    assert again._resume() and again.held_actions == node.held_actions
+    assert again.start() and again.held_actions == node.held_actions

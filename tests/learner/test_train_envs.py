@@ -1,6 +1,6 @@
-"""A learner acting in several training envs at once: the rounds, batched acting, the node.
+"""A learner acting in several training envs at once: the rounds, batched acting, the driver.
 
-The vector node is driven without Zenoh by scripted simulators (open-loop frame streams, one per
+The learner's core is driven by scripted simulators (open-loop frame streams, one per
 env) that answer each command with the env's next frames; deliveries are interleaved at random,
 so the tests check that what is learned and sent does not depend on arrival order.
 """
@@ -8,22 +8,19 @@ so the tests check that what is learned and sent does not depend on arrival orde
 from __future__ import annotations
 
 import dataclasses
-import logging
 
 import numpy as np
 import pytest
 
-from protocol.codec import decode, encode
-from protocol.keys import Keys, train_env_id
+from protocol.keys import train_env_id
 from protocol.messages import Command, Frame
 from services.common.config_file import ConfigError
 from services.learner.agents import make_agent
-from services.learner.rounds import Rounds
-from services.learner.settings import LearnerSettings, resolve
-from services.learner.vector_node import VectorLearnerNode
+from services.learner.core import LearnerCore
+from services.learner.settings import resolve
 
 from .helpers import random_obs
-from .test_act_first import Sink, assert_same, config, final, frame_stream
+from .test_act_first import Sink, assert_same, config, final, frame_stream, make_node
 
 
 def env_stream(env: int, seed: int, subtask_steps: tuple[int, ...] = (16, 16)) -> list[Frame]:
@@ -45,13 +42,16 @@ def answers(stream: list[Frame], seq: int) -> list[Frame]:
 
 
 class FakeSims:
-    """Scripted lockstep simulators of ``n`` envs around a vector node."""
+    """Scripted lockstep simulators of ``n`` envs around a learner core."""
 
-    def __init__(self, node: VectorLearnerNode, streams: list[list[Frame]], order_seed: int):
+    def __init__(self, node: LearnerCore, streams: list[list[Frame]], order_seed: int):
         self.node, self.streams = node, streams
         self.rng = np.random.default_rng(order_seed)
         self.sinks = [Sink() for _ in streams]
-        node.cmd_pubs = self.sinks
+        ids = [train_env_id(i) for i in range(len(streams))]
+        node.emit = lambda msg: (
+            self.sinks[ids.index(msg.env)].put(msg) if isinstance(msg, Command) else None
+        )
         self.read = [0] * len(streams)
         self.answered: list[set[int]] = [set() for _ in streams]
         self.inflight: list[tuple[int, Frame]] = [(i, s[0]) for i, s in enumerate(streams)]
@@ -64,14 +64,13 @@ class FakeSims:
             env = self.inflight[int(self.rng.integers(len(self.inflight)))][0]
             first = next(j for j, (e, _) in enumerate(self.inflight) if e == env)
             env, frame = self.inflight.pop(first)
-            self.node._on_frame_message((env, encode(frame)))
+            self.node.on_frame(env, frame)
             delivered += 1
             if resend_every and delivered % resend_every == 0:
                 # the simulator publishes its pending frame again (as after resend_after)
-                self.node._on_frame_message((env, encode(frame)))
+                self.node.on_frame(env, frame)
             for i, sink in enumerate(self.sinks):
-                for payload in sink.sent[self.read[i] :]:
-                    cmd = decode(payload, Command)
+                for cmd in sink.sent[self.read[i] :]:
                     self.commands[i].append(cmd)
                     if cmd.frame_seq in self.answered[i]:
                         continue  # a repeated command: the simulator drops it as stale
@@ -81,11 +80,8 @@ class FakeSims:
                 self.read[i] = len(sink.sent)
 
 
-def vector_node(preset: str, n: int, seed: int = 5, **changes) -> VectorLearnerNode:
-    settings = LearnerSettings(preset, config(preset, **changes), seed, train_envs=n)
-    node = VectorLearnerNode(None, Keys("envs"), settings, None, logging.getLogger("test.envs"))  # type: ignore[arg-type]
-    node.announce_pub = Sink()
-    return node
+def vector_node(preset: str, n: int, seed: int = 5, **changes) -> LearnerCore:
+    return make_node(config(preset, **changes), seed, train_envs=n)
 
 
 def run_envs(preset: str, n: int, order_seed: int, resend_every: int = 0, **changes):
@@ -96,65 +92,69 @@ def run_envs(preset: str, n: int, order_seed: int, resend_every: int = 0, **chan
 
 
 # -- the rounds ----------------------------------------------------------------------------------
+def round_core(n: int) -> tuple[LearnerCore, Sink]:
+    sink = Sink()
+    core = vector_node("qtable", n)
+    core.emit = sink.put
+    return core, sink
+
+
 def test_rounds_learn_only_when_every_env_answered_and_act_only_when_every_env_has_a_state():
     a, b = env_stream(0, 1), env_stream(1, 1)
-    rounds = Rounds(2)
-    rounds.push(0, a[0])
-    assert rounds.next_stage() is None  # env 1's first frame is missing
-    rounds.push(1, b[0])
-    stage = rounds.next_stage()
-    assert stage is not None and stage.kind == "act"
-    assert [(i, f.seq) for i, f in stage.frames] == [(0, 0), (1, 0)]
-    assert rounds.state_seq == [0, 0]
-    assert rounds.next_stage() is None  # commands are out: wait for both step frames
-    rounds.push(1, b[1])
-    assert rounds.next_stage() is None
-    rounds.push(0, a[1])
-    stage = rounds.next_stage()
-    assert stage is not None and stage.kind == "learn"
-    assert [(i, f.seq) for i, f in stage.frames] == [(0, 1), (1, 1)]
+    core, sink = round_core(2)
+    core.on_frame(0, a[0])
+    assert sink.sent == []  # env 1's first frame is missing
+    core.on_frame(1, b[0])
+    assert [(c.env, c.frame_seq) for c in sink.sent] == [("train", 0), ("train-1", 0)]
+    core.on_frame(1, b[1])
+    assert core.step == 0 and len(sink.sent) == 2  # wait for both step frames
+    core.on_frame(0, a[1])
+    assert core.step == 2
+    assert [(c.env, c.frame_seq) for c in sink.sent[2:]] == [("train", 1), ("train-1", 1)]
 
 
 def test_after_a_final_step_frame_the_round_waits_for_that_envs_first_frame():
-    a, b = env_stream(0, 2), env_stream(1, 2)
+    a = env_stream(0, 2)
     k = next(j for j, f in enumerate(a) if j > 0 and final(f) and not f.subtask_end)
-    rounds = Rounds(2)
-    rounds.need = ["step", "step"]
-    rounds.state_seq = [a[k - 1].seq, 0]
-    rounds.orders[0].next_seq, rounds.orders[1].next_seq = a[k].seq, 1
-    rounds.push(0, a[k])
-    rounds.push(1, dataclasses.replace(b[1], seq=1, terminated=False, truncated=False))
-    stage = rounds.next_stage()
-    assert stage is not None and stage.kind == "learn"
-    assert rounds.need == ["first", "ready"]
-    assert rounds.next_stage() is None  # env 0's next episode has not begun yet
-    rounds.push(0, a[k + 1])
-    stage = rounds.next_stage()
-    assert stage is not None and stage.kind == "act"
-    assert [(i, f.seq) for i, f in stage.frames] == [(0, a[k + 1].seq)]
-    assert rounds.state_seq == [a[k + 1].seq, 1]
+    # env 1 goes on where env 0's episode ends
+    b = [dataclasses.replace(f, env="train-1", terminated=False, truncated=False, first=j == 0,
+                             subtask_end=False) for j, f in enumerate(a[: k + 1])]  # fmt: skip
+    core, sink = round_core(2)
+    for j in range(k):
+        core.on_frame(0, a[j])
+        core.on_frame(1, b[j])
+    sent = len(sink.sent)
+    core.on_frame(0, a[k])
+    core.on_frame(1, b[k])
+    assert core.step == 2 * k and len(sink.sent) == sent  # learned; env 0 has no state yet
+    core.on_frame(0, a[k + 1])
+    assert [(c.env, c.frame_seq) for c in sink.sent[sent:]] == [
+        ("train", a[k + 1].seq),
+        ("train-1", b[k].seq),
+    ]
 
 
 def test_frames_where_the_protocol_has_none_are_dropped_and_reported():
     a = env_stream(0, 3)
-    rounds = Rounds(1)
-    rounds.push(0, dataclasses.replace(a[1], seq=0))  # a step frame where a first frame is due
-    assert rounds.next_stage() is None
-    assert [(i, f.seq) for i, f in rounds.unexpected] == [(0, 0)]
+    core, sink = round_core(1)
+    core.on_frame(0, dataclasses.replace(a[1], seq=0))  # a step frame where a first frame is due
+    assert sink.sent == [] and core.rejects.as_dict() == {"unexpected_frame": 1}
 
 
-def test_a_resent_frame_is_recognised():
+def test_a_resent_frame_is_answered_again_and_a_later_one_is_not_resent():
     a = env_stream(0, 4)
-    rounds = Rounds(1)
-    rounds.push(0, a[0])
-    assert rounds.next_stage().kind == "act"
-    assert rounds.is_resend(0, a[0])
-    assert not rounds.is_resend(0, a[1])
+    core, sink = round_core(1)
+    core.on_frame(0, a[0])
+    core.on_frame(0, a[0])  # the simulator published it again: our command was lost
+    assert [c.frame_seq for c in sink.sent] == [0, 0]
+    core.on_frame(0, a[1])
+    core.on_frame(0, a[0])  # an old frame once its step is answered: nothing
+    assert [c.frame_seq for c in sink.sent] == [0, 0, 1]
 
 
-def test_rounds_need_an_env():
-    with pytest.raises(ValueError, match="at least one env"):
-        Rounds(0)
+def test_the_driver_needs_an_env():
+    with pytest.raises(ValueError, match="at least one"):
+        vector_node("qtable", 0)
 
 
 # -- the agents ---------------------------------------------------------------------------------
@@ -189,7 +189,7 @@ def test_each_env_keeps_its_own_state(preset):
     assert_same(solo.state_dict(), multi.state_dict())
 
 
-# -- the node --------------------------------------------------------------------------------------
+# -- the driver ------------------------------------------------------------------------------------
 @pytest.mark.parametrize(
     ("preset", "act_first"),
     [("qtable", False), ("dqn-er", False), ("dqn-agem", False), ("dqn-er", True),
@@ -204,7 +204,8 @@ def test_what_is_learned_and_sent_does_not_depend_on_arrival_order(preset, act_f
     assert_same(node_a.agent.state_dict(), node_b.agent.state_dict())
     # one update per environment step, over all envs; a snapshot at each sub-task's end
     steps = sum(1 for i in range(3) for f in env_stream(i, 9) if not f.first)
-    assert node_a.step == node_a.updates == steps
+    assert node_a.step == steps
+    assert node_a.agent.updates == steps * node_a.settings.config.repeat_update
     assert node_a.version == 1  # v0 and v1 at the two ends (run() would add the initial one)
     assert not node_a.rejects.as_dict() and node_a.ends_apart == 0
 
@@ -233,7 +234,8 @@ def test_a_resent_frame_gets_the_same_command_again():
 def test_act_first_acts_before_the_rounds_updates_and_still_learns_every_step(preset):
     plain, sims_plain = run_envs(preset, 2, order_seed=6)
     first, sims_first = run_envs(preset, 2, order_seed=6, act_first=True)
-    assert first.step == first.updates == plain.step and first.unlearned == 0
+    assert first.step == plain.step and first.unlearned == 0
+    assert first.agent.updates == plain.agent.updates == plain.step * 3 ** (preset == "dqn-nsr")
     assert first.agent._pending == type(first.agent._pending)()  # nothing left unlearned
     # acting on the weights from before the round's updates changes what is done
     sent = [[c.action for c in cmds] for cmds in sims_plain.commands]
@@ -257,8 +259,7 @@ def test_an_agent_holds_one_observed_transition_unless_told_more():
 
 def test_a_frame_of_another_env_on_an_envs_key_is_rejected():
     node = vector_node("qtable", 2)
-    node.cmd_pubs = [Sink(), Sink()]
-    node._on_frame_message((1, encode(env_stream(0, 1)[0])))
+    node.on_frame(1, env_stream(0, 1)[0])
     assert node.rejects.as_dict() == {"env_mismatch": 1}
 
 
