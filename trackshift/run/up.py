@@ -104,6 +104,8 @@ def shard_of(name: str) -> int | None:
     return int(tail) if head == "simulator" and tail.isdigit() else None
 
 
+TRANSPORTS = ("zenoh", "inproc")
+"""How ``up`` wires the services: separate processes over Zenoh, or cores in one process."""
 NO_RESTART = "a run with train_envs > 1 cannot restart a service (no checkpoints)"
 MAX_RESTARTS = 1000
 """Largest ``--restarts`` (a typo guard)."""
@@ -155,6 +157,14 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="clear the run directory first and start over (default: a partial run of the same "
         "experiment there is resumed from its checkpoints; another experiment's is refused)",
+    )
+    p.add_argument(
+        "--transport",
+        choices=TRANSPORTS,
+        default="zenoh",
+        help="zenoh (default): three processes over Zenoh on loopback; inproc: the three "
+        "services' cores in this process, wired by direct calls (lockstep only; the same "
+        "results, faster, no distribution)",
     )
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     return p
@@ -225,6 +235,8 @@ def check_counts(args: argparse.Namespace) -> None:
 
     :raises ConfigError: a negative ``--restarts`` or ``--stall-timeout``.
     """
+    if getattr(args, "transport", "zenoh") == "inproc" and args.listen:
+        raise ConfigError("--listen: an in-process run has no Zenoh session to listen on")
     if not 0 <= args.restarts <= MAX_RESTARTS:
         raise ConfigError(
             f"--restarts: a count in 0..{MAX_RESTARTS} (0 = never restart), got {args.restarts}"
@@ -307,9 +319,45 @@ def main(argv: Sequence[str] | None = None) -> int:
     if isinstance(plan, int):
         return plan
     try:
+        if args.transport == "inproc":
+            return in_process(args, plan.exp, plan.run_dir)
         return supervise(args, plan.exp, plan.run_dir, plan.stall_s)
     finally:
         plan.lock.release()
+
+
+def in_process(args: argparse.Namespace, exp: Experiment, run_dir: Path) -> int:
+    """The run's three cores in this process (``--transport inproc``); the exit code."""
+    from services.common.config_file import checkpoint_every
+    from trackshift.run.inproc import run_in_process
+
+    if exp.sim.realtime:
+        print("trackshift up: --transport inproc runs lockstep only (realtime = false)",
+              file=sys.stderr)  # fmt: skip
+        return 2
+    run_dir.mkdir(parents=True, exist_ok=True)
+    atomic_write_json(run_dir / CONFIG, exp.document)
+    say = (lambda *_: None) if args.quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
+    say(f"run {exp.run_id} in process: preset {exp.learner.preset}, seed {exp.sim.seed}, "
+        f"dir {run_dir}")  # fmt: skip
+    previous = {sig: signal.getsignal(sig) for sig in STOP_SIGNALS}
+    try:
+        for sig in STOP_SIGNALS:
+            signal.signal(sig, interrupt_once)
+        code = run_in_process(
+            exp, run_dir, checkpoint_every(exp.document), say, log_path(run_dir, "inproc")
+        )
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    if code != 0:
+        return code
+    from services.evaluator.results import results_table
+
+    results_path = run_dir / RESULTS
+    print(results_table(json.loads(results_path.read_text())))
+    print(f"results: {results_path}")
+    return 0
 
 
 def supervise(args: argparse.Namespace, exp: Experiment, run_dir: Path, stall_s: float) -> int:
