@@ -5,11 +5,12 @@
 - ``mean_episode_return``: ``sum_reward / episodes``;
 - ``reward_per_step``: ``sum_reward / steps``, so phases of different lengths compare.
 
-Pure logic: the node feeds decoded frames, de-duplicated by ``seq``.
+Pure logic: the evaluator's core feeds decoded frames, de-duplicated by ``seq``.
 """
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -139,6 +140,23 @@ class EpisodeTracker:
         self.episodes.append(record)
         self._current = None
         return record
+
+
+EPISODES_CSV_HEADER = "subtask,episode,start_step,length,return,end"
+
+
+def episodes_csv(episodes: Iterable[EpisodeRecord]) -> bytes:
+    """``episodes.csv``: one row per episode, in the order they ended (returns as ``repr``, so
+    they read back to the same float).
+
+    :param episodes: the training history's episodes (:attr:`EpisodeTracker.episodes`).
+    """
+    rows = [EPISODES_CSV_HEADER]
+    rows += [
+        f"{e.subtask},{e.episode},{e.start_step},{e.length},{e.episode_return!r},{e.end}"
+        for e in episodes
+    ]
+    return ("\n".join(rows) + "\n").encode()
 
 
 @dataclass

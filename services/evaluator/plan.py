@@ -196,6 +196,32 @@ class EvalPlan:
         )
 
 
+def eval_env(cell: Cell) -> str:
+    """The env id a cell is evaluated on: one per cell, so a restarted evaluator reopens the
+    same env afresh (``eval-r{row}-c{column}``; a curve point ``eval-v{version}``)."""
+    return f"eval-r{cell.row}-c{cell.column}" if cell.row >= 0 else f"eval-v{cell.version}"
+
+
+def eval_seed(seed: int, cell: Cell) -> int:
+    """The world seed of a cell's env: the same for every policy on a setting, so the rows of
+    a column differ only by the policy.
+
+    :param seed: the experiment seed.
+    :param cell: the evaluation.
+    """
+    return seed * 1009 + cell.column
+
+
+def job_name(cell: Cell, track: str) -> str:
+    """A cell's label in logs and recordings (``row1-v4/s0-straight``, ``curve-v2/s0-...``).
+
+    :param cell: the evaluation.
+    :param track: the track of its setting.
+    """
+    label = "curve" if cell.row < 0 else f"row{cell.row}"
+    return f"{label}-v{cell.version}/s{cell.column}-{track}"
+
+
 def _row_column(value: Any) -> tuple[int, int]:
     expect(value, tuple, "plan cell")
     if len(value) != 2:

@@ -10,11 +10,14 @@ episode return and reward per step over all phases, so phases of different lengt
 
 from __future__ import annotations
 
+import dataclasses
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
 from services.common.statefile import expect, expect_dict
 from services.evaluator.metrics import PhaseStats
+from services.evaluator.plan import Cell, EvalPlan
 from services.evaluator.transfer import transfer_metrics
 
 SCHEMA = "trackshift.results/2"
@@ -172,10 +175,9 @@ def matrix_fields(plan: Any, n: int) -> dict[str, Any]:
         ]
 
     rps = grid("reward_per_step")
-    full = all(v is not None for row in rps for v in row)
-    transfer = None
-    if full:
-        transfer = transfer_metrics(rps)
+    known = [[v for v in row if v is not None] for row in rps]
+    full = all(len(row) == n for row in known)
+    transfer = transfer_metrics(known) if full else None
     return {
         "settings": [{"index": c, **plan.settings[c]} for c in cols],
         "matrix": {
@@ -186,4 +188,77 @@ def matrix_fields(plan: Any, n: int) -> dict[str, Any]:
             "eval_steps": plan.eval_steps,
         },
         "transfer": transfer,
+    }
+
+
+def assemble_results(
+    run_id: str,
+    preset: str,
+    seed: int,
+    subtasks: Mapping[int, SubtaskResult],
+    plan: EvalPlan,
+    n: int,
+    **extra: Any,
+) -> dict[str, Any]:
+    """The results document of a finished run: each sub-task with its own policy's evaluation
+    (matrix cell (i + 1, i)), the matrix fields and ``extra``.
+
+    :param run_id: the run's id.
+    :param preset: the learner preset.
+    :param seed: the experiment seed.
+    :param subtasks: the sub-tasks' history, by index (``subtasks`` is not changed).
+    :param plan: the finished plan (:meth:`EvalPlan.complete` for ``n``).
+    :param n: the number of sub-tasks.
+    :param extra: further top-level fields (learning curve, timing, rejection counts).
+    :raises KeyError: a sub-task or its own cell is missing.
+    """
+    subs = []
+    for i in range(n):
+        cell = plan.done[(i + 1, i)]
+        subs.append(
+            dataclasses.replace(
+                subtasks[i],
+                last_policy=cell.stats,
+                eval_steps=cell.steps,
+                policy_version=cell.version,
+                action_counts=list(cell.action_counts),
+            )
+        )
+    return build_results(run_id, preset, seed, subs, **matrix_fields(plan, n), **extra)
+
+
+def curve_point(cell: Cell, stats: PhaseStats) -> dict[str, Any]:
+    """One row of ``learning_curve``: a periodic snapshot's evaluation.
+
+    :param cell: the curve point evaluated (row -1).
+    :param stats: what its evaluation summed.
+    """
+    s = stats.as_dict()
+    return {
+        "step": cell.at_step,
+        "subtask": cell.column,
+        "policy_version": cell.version,
+        "reward_per_step": s["reward_per_step"],
+        "sum_reward": s["sum_reward"],
+        "steps": s["steps"],
+    }
+
+
+def trace_document(
+    cell: Cell, setting: dict[str, Any], deviation: list[float | None], actions: list[int]
+) -> dict[str, Any]:
+    """``traces/r{row}-s{column}.json``: the first deviations and actions of a matrix cell.
+
+    :param cell: the matrix cell evaluated.
+    :param setting: its setting (``{"track", "overrides"}``).
+    :param deviation: the deviation of each frame taken (None: line not seen).
+    :param actions: the actions chosen.
+    """
+    return {
+        "policy_version": cell.version,
+        "after_subtask": cell.row - 1,
+        "setting": setting,
+        "setting_index": cell.column,
+        "deviation": deviation,
+        "actions": actions,
     }
