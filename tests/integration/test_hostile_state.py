@@ -23,7 +23,7 @@ from protocol.keys import Keys
 from services.common import statefile
 from services.common.runtime import atomic_write_json, run_service
 from services.common.statefile import StateFileError
-from services.evaluator.node import EvaluatorNode
+from services.evaluator.core import EvaluatorCore
 from services.evaluator.settings import resolve as evaluator_settings
 from services.learner.node import LearnerNode
 from services.learner.presets import get_preset
@@ -33,6 +33,7 @@ from services.simulator.checkpoint import read_runner
 from services.simulator.journal import checkpoint_name
 from services.simulator.node import SimulatorNode
 from services.simulator.settings import resolve as simulator_settings
+from tests.evaluator.fakes import FakePeers
 from tests.integration.conftest import run_cli
 
 RUN = "hostile"
@@ -96,8 +97,10 @@ def learner(run_dir: Path, run: str = RUN, settings: LearnerSettings | None = No
     return LearnerNode(None, Keys(run), settings, run_dir, LOG)  # type: ignore[arg-type]
 
 
-def evaluator(run_dir: Path, run: str = RUN) -> EvaluatorNode:
-    return EvaluatorNode(None, Keys(run), evaluator_settings(doc(run)), run_dir, LOG)  # type: ignore[arg-type]
+def evaluator(run_dir: Path, run: str = RUN) -> EvaluatorCore:
+    # No recording: a resume that goes through would open one per try.
+    settings = evaluator_settings({**doc(run), "evaluator": {"record": False}})
+    return EvaluatorCore(Keys(run), settings, run_dir, LOG, lambda _msg: None, FakePeers())
 
 
 def simulator(run_dir: Path, seed: int = 1) -> SimulatorNode:
@@ -110,7 +113,7 @@ def resume(service: str, run_dir: Path) -> None:
     if service == "learner":
         learner(run_dir)._resume()
     elif service == "evaluator":
-        evaluator(run_dir)._resume()
+        evaluator(run_dir).start()
     else:
         simulator(run_dir)._start_training()
 
@@ -151,7 +154,7 @@ def write_real(service: str, run_dir: Path) -> Path:
         learner(run_dir)._checkpoint()
         return run_dir / statefile.LEARNER_FILE
     if service == "evaluator":
-        evaluator(run_dir)._checkpoint()
+        evaluator(run_dir).checkpoint()
         return run_dir / statefile.EVALUATOR_FILE
     node = simulator(run_dir)
     runner = node._train_runner()
@@ -170,7 +173,7 @@ def test_a_truncated_state_file_is_refused(tmp_path: Path, service) -> None:
     if service == "simulator":
         assert read_runner(path).step_count == 25  # the whole file is good
     else:
-        assert learner(run_dir)._resume() if service == "learner" else evaluator(run_dir)._resume()
+        assert learner(run_dir)._resume() if service == "learner" else evaluator(run_dir).start()
     data = path.read_bytes()
     path.write_bytes(data[: len(data) // 2])
     with pytest.raises(StateFileError) as err:
@@ -198,7 +201,7 @@ def test_an_evaluator_state_of_another_run_is_refused(tmp_path: Path) -> None:
     run_dir = tmp_path / "run"
     write_real("evaluator", run_dir)
     with pytest.raises(StateFileError, match="written for another run"):
-        evaluator(run_dir, run="someone-else")._resume()
+        evaluator(run_dir, run="someone-else").start()
 
 
 def test_a_simulator_checkpoint_of_another_seed_is_refused(tmp_path: Path) -> None:
