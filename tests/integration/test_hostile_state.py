@@ -134,7 +134,9 @@ CASES = [
 
 
 @pytest.mark.parametrize(("service", "name", "form"), CASES)
-def test_a_crafted_pickle_is_refused_and_never_run(tmp_path: Path, service, name, form) -> None:
+def test_a_crafted_pickle_is_refused_and_never_run(
+    tmp_path: Path, service: str, name: str, form: str
+) -> None:
     run_dir = tmp_path / "run"
     marker = tmp_path / "marker"
     path = run_dir / name
@@ -167,7 +169,7 @@ def write_real(service: str, run_dir: Path) -> Path:
 
 
 @pytest.mark.parametrize("service", list(FILES))
-def test_a_truncated_state_file_is_refused(tmp_path: Path, service) -> None:
+def test_a_truncated_state_file_is_refused(tmp_path: Path, service: str) -> None:
     run_dir = tmp_path / "run"
     path = write_real(service, run_dir)
     if service == "simulator":
@@ -211,7 +213,9 @@ def test_a_simulator_checkpoint_of_another_seed_is_refused(tmp_path: Path) -> No
         simulator(run_dir, seed=2)._start_training()
 
 
-def test_a_refused_state_file_ends_the_service_with_one_line_and_exit_2(capsys) -> None:
+def test_a_refused_state_file_ends_the_service_with_one_line_and_exit_2(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
     class Refusing:
         def run(self, stop: Any) -> int:
             raise statefile.refuse("state/x.safetensors", "not a trackshift checkpoint (test)")
@@ -226,7 +230,7 @@ def test_a_refused_state_file_ends_the_service_with_one_line_and_exit_2(capsys) 
 
 # -- end to end -------------------------------------------------------------------------------
 @pytest.mark.timeout(180)
-def test_up_on_a_run_directory_with_a_crafted_checkpoint_stops_with_exit_2(tmp_path) -> None:
+def test_up_on_a_run_directory_with_a_crafted_checkpoint_stops_with_exit_2(tmp_path: Path) -> None:
     from trackshift.experiment import resolve_experiment
     from trackshift.run.up import build_parser, experiment_document
 
@@ -270,7 +274,7 @@ def _replaced(tree: Any, path: tuple[Any, ...], value: Any) -> Any:
 
 @pytest.mark.parametrize("service", list(FILES))
 def test_a_well_formed_file_with_wrong_values_is_refused_or_resumed_never_a_crash(
-    tmp_path: Path, service
+    tmp_path: Path, service: str
 ) -> None:
     """Every leaf of a real state tree replaced by values of the wrong type (the file itself
     intact, checksum and all): the resume raises `StateFileError` or goes through."""
@@ -285,7 +289,8 @@ def test_a_well_formed_file_with_wrong_values_is_refused_or_resumed_never_a_cras
     random.Random(0).shuffle(leaves)
     refused = 0
     for leaf in leaves[:25]:
-        for value in ("x", None, -5, 2.5, [], {"k": 1}):
+        values: tuple[Any, ...] = ("x", None, -5, 2.5, [], {"k": 1})
+        for value in values:
             statefile.save(path, kind, _replaced(tree, leaf, value))
             try:
                 resume(service, run_dir)
@@ -297,7 +302,7 @@ def test_a_well_formed_file_with_wrong_values_is_refused_or_resumed_never_a_cras
 
 
 def test_up_refuses_an_old_pickled_simulator_checkpoint_before_starting_anything(
-    tmp_path, capsys
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     from trackshift.experiment import resolve_experiment
     from trackshift.run.up import build_parser, experiment_document, main
