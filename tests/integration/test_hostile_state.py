@@ -24,7 +24,7 @@ from services.common import statefile
 from services.common.peers import NoPeers
 from services.common.runtime import atomic_write_json, run_service
 from services.common.statefile import StateFileError
-from services.evaluator.node import EvaluatorNode
+from services.evaluator.core import EvaluatorCore
 from services.evaluator.settings import resolve as evaluator_settings
 from services.learner.core import LearnerCore
 from services.learner.presets import get_preset
@@ -34,6 +34,7 @@ from services.simulator.checkpoint import read_runner
 from services.simulator.journal import checkpoint_name
 from services.simulator.node import SimulatorNode
 from services.simulator.settings import resolve as simulator_settings
+from tests.evaluator.fakes import FakePeers
 from tests.integration.conftest import run_cli
 
 RUN = "hostile"
@@ -97,8 +98,10 @@ def learner(run_dir: Path, run: str = RUN, settings: LearnerSettings | None = No
     return LearnerCore(Keys(run), settings, run_dir, LOG, lambda msg: None, NoPeers())
 
 
-def evaluator(run_dir: Path, run: str = RUN) -> EvaluatorNode:
-    return EvaluatorNode(None, Keys(run), evaluator_settings(doc(run)), run_dir, LOG)  # type: ignore[arg-type]
+def evaluator(run_dir: Path, run: str = RUN) -> EvaluatorCore:
+    # No recording: a resume that goes through would open one per try.
+    settings = evaluator_settings({**doc(run), "evaluator": {"record": False}})
+    return EvaluatorCore(Keys(run), settings, run_dir, LOG, lambda _msg: None, FakePeers())
 
 
 def simulator(run_dir: Path, seed: int = 1) -> SimulatorNode:
@@ -111,7 +114,7 @@ def resume(service: str, run_dir: Path) -> None:
     if service == "learner":
         learner(run_dir).start()
     elif service == "evaluator":
-        evaluator(run_dir)._resume()
+        evaluator(run_dir).start()
     else:
         simulator(run_dir)._start_training()
 
@@ -132,7 +135,9 @@ CASES = [
 
 
 @pytest.mark.parametrize(("service", "name", "form"), CASES)
-def test_a_crafted_pickle_is_refused_and_never_run(tmp_path: Path, service, name, form) -> None:
+def test_a_crafted_pickle_is_refused_and_never_run(
+    tmp_path: Path, service: str, name: str, form: str
+) -> None:
     run_dir = tmp_path / "run"
     marker = tmp_path / "marker"
     path = run_dir / name
@@ -152,7 +157,7 @@ def write_real(service: str, run_dir: Path) -> Path:
         learner(run_dir).close()
         return run_dir / statefile.LEARNER_FILE
     if service == "evaluator":
-        evaluator(run_dir)._checkpoint()
+        evaluator(run_dir).checkpoint()
         return run_dir / statefile.EVALUATOR_FILE
     node = simulator(run_dir)
     runner = node._train_runner()
@@ -165,13 +170,13 @@ def write_real(service: str, run_dir: Path) -> Path:
 
 
 @pytest.mark.parametrize("service", list(FILES))
-def test_a_truncated_state_file_is_refused(tmp_path: Path, service) -> None:
+def test_a_truncated_state_file_is_refused(tmp_path: Path, service: str) -> None:
     run_dir = tmp_path / "run"
     path = write_real(service, run_dir)
     if service == "simulator":
         assert read_runner(path).step_count == 25  # the whole file is good
     else:
-        assert learner(run_dir).start() if service == "learner" else evaluator(run_dir)._resume()
+        assert learner(run_dir).start() if service == "learner" else evaluator(run_dir).start()
     data = path.read_bytes()
     path.write_bytes(data[: len(data) // 2])
     with pytest.raises(StateFileError) as err:
@@ -199,7 +204,7 @@ def test_an_evaluator_state_of_another_run_is_refused(tmp_path: Path) -> None:
     run_dir = tmp_path / "run"
     write_real("evaluator", run_dir)
     with pytest.raises(StateFileError, match="written for another run"):
-        evaluator(run_dir, run="someone-else")._resume()
+        evaluator(run_dir, run="someone-else").start()
 
 
 def test_a_simulator_checkpoint_of_another_seed_is_refused(tmp_path: Path) -> None:
@@ -209,7 +214,9 @@ def test_a_simulator_checkpoint_of_another_seed_is_refused(tmp_path: Path) -> No
         simulator(run_dir, seed=2)._start_training()
 
 
-def test_a_refused_state_file_ends_the_service_with_one_line_and_exit_2(capsys) -> None:
+def test_a_refused_state_file_ends_the_service_with_one_line_and_exit_2(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
     class Refusing:
         def run(self, stop: Any) -> int:
             raise statefile.refuse("state/x.safetensors", "not a trackshift checkpoint (test)")
@@ -224,7 +231,7 @@ def test_a_refused_state_file_ends_the_service_with_one_line_and_exit_2(capsys) 
 
 # -- end to end -------------------------------------------------------------------------------
 @pytest.mark.timeout(180)
-def test_up_on_a_run_directory_with_a_crafted_checkpoint_stops_with_exit_2(tmp_path) -> None:
+def test_up_on_a_run_directory_with_a_crafted_checkpoint_stops_with_exit_2(tmp_path: Path) -> None:
     from trackshift.experiment import resolve_experiment
     from trackshift.run.up import build_parser, experiment_document
 
@@ -268,7 +275,7 @@ def _replaced(tree: Any, path: tuple[Any, ...], value: Any) -> Any:
 
 @pytest.mark.parametrize("service", list(FILES))
 def test_a_well_formed_file_with_wrong_values_is_refused_or_resumed_never_a_crash(
-    tmp_path: Path, service
+    tmp_path: Path, service: str
 ) -> None:
     """Every leaf of a real state tree replaced by values of the wrong type (the file itself
     intact, checksum and all): the resume raises `StateFileError` or goes through."""
@@ -283,7 +290,8 @@ def test_a_well_formed_file_with_wrong_values_is_refused_or_resumed_never_a_cras
     random.Random(0).shuffle(leaves)
     refused = 0
     for leaf in leaves[:25]:
-        for value in ("x", None, -5, 2.5, [], {"k": 1}):
+        values: tuple[Any, ...] = ("x", None, -5, 2.5, [], {"k": 1})
+        for value in values:
             statefile.save(path, kind, _replaced(tree, leaf, value))
             try:
                 resume(service, run_dir)
@@ -295,7 +303,7 @@ def test_a_well_formed_file_with_wrong_values_is_refused_or_resumed_never_a_cras
 
 
 def test_up_refuses_an_old_pickled_simulator_checkpoint_before_starting_anything(
-    tmp_path, capsys
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     from trackshift.experiment import resolve_experiment
     from trackshift.run.up import build_parser, experiment_document, main
