@@ -39,6 +39,9 @@ from services.simulator.core import SimulatorCore
 from trackshift.experiment import Experiment
 
 STATS_PERIOD_S = 0.5
+MAX_REFUSALS = 5
+"""Evaluation envs the simulator core may refuse in a row before the run is given up: in one
+process nothing is late or lost, so a refusal repeats."""
 PROGRESS_PERIOD_S = 1.0
 
 
@@ -119,12 +122,13 @@ class InProcessRun:
         sim.on_alive("learner", True)
         sim.on_alive("evaluator", True)
         t_stats = t_progress = self.clock()
-        steps_at_stats = 0
+        steps_at_stats = refusals = 0
         try:
             while True:
                 while self.queue:
                     self._route(self.queue.popleft())
-                    evaluator.poll()
+                    if evaluator.job is None:
+                        evaluator.start_next()
                     now = self.clock()
                     if now - t_stats >= STATS_PERIOD_S:
                         rate = (learner.step - steps_at_stats) / (now - t_stats)
@@ -138,15 +142,21 @@ class InProcessRun:
                     while self.queue:  # the RunDone: the learner and simulator end too
                         self._route(self.queue.popleft())
                     return self.results_path
-                evaluator.poll()
-                if not self.queue:
+                retry_at = evaluator.start_next()
+                if retry_at is not None:  # a refused env: the simulator core said why (log)
+                    refusals += 1
+                    if refusals > MAX_REFUSALS:
+                        raise InProcessError(f"the simulator refused {refusals} evaluation "
+                                             "envs in a row (see the log)")  # fmt: skip
+                    time.sleep(max(0.0, retry_at - self.clock()))
+                elif not self.queue:
                     raise InProcessError(
                         "nothing left to do and the evaluation is not complete (a core "
                         "refused its input: see the log)"
                     )
         finally:
             learner.close(diverged=learner.mid_step)
-            sim.close()
+            sim.write_stats()
             evaluator.close()
 
     def _route(self, msg: Message) -> None:
@@ -198,7 +208,7 @@ def run_in_process(
 
     def progress(run: InProcessRun) -> None:
         sub = max(run.learner.subtask, 0) + 1
-        done = run.evaluator.evaluations_done
+        done = len(run.evaluator.plan.done)
         say(f"step {run.learner.step}/{total}, sub-task {sub}/{count}, {done} evaluations done")
 
     try:
