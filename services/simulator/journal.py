@@ -8,19 +8,23 @@
 A restarted simulator loads the newest checkpoint and re-applies the actions logged after it,
 so it stands exactly where the killed one stood (lockstep is deterministic); a restarted learner
 or evaluator asks for the frames after its own checkpoint, which :func:`regenerate` makes again
-from an older checkpoint and the log (``EnvControl`` op ``replay``).
+from an older checkpoint and the log (``EnvControl`` op ``replay``). Both re-apply the log with
+:func:`replay_actions`, so a resumed env and a replay cannot disagree on a frame.
 """
 
 from __future__ import annotations
 
 import os
 import struct
+from collections.abc import Iterable
+from dataclasses import dataclass
 from pathlib import Path
 
 from protocol.actions import N_ACTIONS
 from services.common import statefile
-from services.simulator.checkpoint import read_runner
-from services.simulator.runner import Message
+from services.common.runtime import atomic_write_bytes
+from services.simulator.checkpoint import dump_runner, read_runner
+from services.simulator.runner import EnvRunner, Message
 
 _RECORD = struct.Struct("<qB")  # frame seq answered, action index
 ACTION_LOG = "sim-actions.log"
@@ -95,6 +99,65 @@ def latest_checkpoint(state_dir: Path) -> Path | None:
     return found[-1][1] if found else None
 
 
+def write_checkpoint(state_dir: Path, runner: EnvRunner) -> Path:
+    """Write the training env's checkpoint (atomically): one file per checkpoint, named by its
+    step and pending frame, so that with the whole action log any frame of the run can be made
+    again (:func:`regenerate`), for a peer however far behind it restarts.
+
+    :returns: the file written.
+    """
+    seq = runner.pending.seq if runner.pending is not None else runner.seq
+    path = state_dir / checkpoint_name(runner.step_count, seq)
+    atomic_write_bytes(path, dump_runner(runner))
+    return path
+
+
+@dataclass(frozen=True)
+class Replayed:
+    """What :func:`replay_actions` made."""
+
+    messages: list[Message]
+    """The frames and sub-task events from the wanted seq on, in publication order."""
+    jump: tuple[int, int] | None
+    """(pending frame seq, logged seq) where the log skips frames and the replay stopped; None
+    when it did not."""
+
+
+def replay_actions(
+    runner: EnvRunner,
+    records: Iterable[tuple[int, int]],
+    from_seq: int = 0,
+    upto_seq: int | None = None,
+) -> Replayed:
+    """Re-apply the logged actions to ``runner`` (loaded from a checkpoint), in place.
+
+    Records written before the checkpoint (seq below its pending frame) are skipped; the replay
+    stops at the first record that does not answer the pending frame (the log jumps), when the
+    runner's schedule is done, or once the pending frame reaches ``upto_seq``.
+
+    :param runner: the checkpoint's runner; it ends where the replay stopped.
+    :param records: the action log's (seq, action) records, in order.
+    :param from_seq: the first frame wanted: the checkpoint's pending frame and each step's
+        messages are kept from there on (0: all of them).
+    :param upto_seq: stop once the pending frame is this one (None: apply the whole log).
+    """
+    out: list[Message] = []
+    if runner.pending is not None and runner.pending.seq >= from_seq:
+        out.append(runner.pending)
+    for seq, action in records:
+        pending = runner.pending
+        if pending is None or (upto_seq is not None and pending.seq >= upto_seq):
+            break
+        if seq < pending.seq:
+            continue  # written before the checkpoint was
+        if seq != pending.seq:
+            return Replayed(out, (pending.seq, seq))
+        messages = runner.apply(action)
+        if pending.seq + 1 >= from_seq:
+            out += messages
+    return Replayed(out, None)
+
+
 def regenerate(state_dir: Path, from_seq: int, upto_seq: int) -> list[Message]:
     """The training env's messages from frame ``from_seq`` to ``upto_seq``, made again.
 
@@ -102,25 +165,15 @@ def regenerate(state_dir: Path, from_seq: int, upto_seq: int) -> list[Message]:
     actions after it give back exactly the frames and sub-task events that were published, so a
     peer that restarts from an old checkpoint of its own can catch up however far behind it is.
 
-    :raises ValueError: no checkpoint reaches back to ``from_seq``; a `StateFileError` (one)
-        when the checkpoint or the log is damaged.
+    :raises ValueError: no checkpoint reaches back to ``from_seq``, or the log jumps before
+        ``upto_seq``; a `StateFileError` (one) when the checkpoint or the log is damaged.
     """
     older = [path for seq, path in _checkpoints(state_dir) if seq <= from_seq]
     if not older:
         raise ValueError(f"no checkpoint of the train env reaches back to frame {from_seq}")
     runner = read_runner(older[-1])
-    out: list[Message] = []
-    if runner.pending is not None and runner.pending.seq >= from_seq:
-        out.append(runner.pending)
-    for seq, action in ActionLog.read(state_dir / ACTION_LOG):
-        pending = runner.pending
-        if pending is None or pending.seq >= upto_seq:
-            break
-        if seq < pending.seq:
-            continue
-        if seq != pending.seq:
-            raise ValueError(f"the action log jumps from frame {pending.seq} to {seq}")
-        messages = runner.apply(action)
-        if pending.seq + 1 >= from_seq:
-            out += messages
-    return out
+    replayed = replay_actions(runner, ActionLog.read(state_dir / ACTION_LOG), from_seq, upto_seq)
+    if replayed.jump is not None:
+        at, seq = replayed.jump
+        raise ValueError(f"the action log jumps from frame {at} to {seq}")
+    return replayed.messages
