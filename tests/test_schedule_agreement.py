@@ -23,7 +23,7 @@ from services.common.schedule import SCHEDULE_NAMES
 from services.common.schedule_facts import ScheduleFacts, schedule_facts
 from services.evaluator.consistency import check_event
 from services.learner.settings import resolve as resolve_learner
-from services.simulator.node import SimulatorNode
+from services.simulator.core import SimulatorCore
 from services.simulator.settings import resolve as resolve_sim
 from trackshift.experiment import resolve_experiment
 
@@ -47,11 +47,11 @@ DOCS: dict[str, dict[str, Any]] = {
 def run_events(doc: dict[str, Any]) -> dict[str, list[SubtaskEvent]]:
     """Every training env's sub-task events, as they arrive over the wire."""
     settings = resolve_sim(doc)
-    node = SimulatorNode(None, Keys("agree"), settings, None, logging.getLogger("test.agree"),  # type: ignore[arg-type]
-                         wait_for=())  # fmt: skip
+    core = SimulatorCore(Keys("agree"), settings, None, logging.getLogger("test.agree"),
+                         lambda _msg: None)  # fmt: skip
     out = {}
     for i in range(settings.train_envs):
-        runner = node._train_runner(i)
+        runner = core.train_runner(i)
         messages = runner.start()
         while not runner.done:
             messages += runner.apply(0)

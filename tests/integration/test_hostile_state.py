@@ -30,8 +30,8 @@ from services.learner.presets import get_preset
 from services.learner.settings import LearnerSettings
 from services.learner.settings import resolve as learner_settings
 from services.simulator.checkpoint import read_runner
-from services.simulator.journal import checkpoint_name
-from services.simulator.node import SimulatorNode
+from services.simulator.core import SimulatorCore
+from services.simulator.journal import checkpoint_name, write_checkpoint
 from services.simulator.settings import resolve as simulator_settings
 from tests.integration.conftest import run_cli
 
@@ -100,9 +100,16 @@ def evaluator(run_dir: Path, run: str = RUN) -> EvaluatorNode:
     return EvaluatorNode(None, Keys(run), evaluator_settings(doc(run)), run_dir, LOG)  # type: ignore[arg-type]
 
 
-def simulator(run_dir: Path, seed: int = 1) -> SimulatorNode:
+def simulator(run_dir: Path, seed: int = 1) -> SimulatorCore:
     settings = simulator_settings(doc(seed=seed))
-    return SimulatorNode(None, Keys(RUN), settings, run_dir, LOG, wait_for=())  # type: ignore[arg-type]
+    return SimulatorCore(Keys(RUN), settings, run_dir, LOG, lambda _msg: None, wait_for=())
+
+
+def resume_simulator(run_dir: Path, seed: int = 1) -> None:
+    """The simulator's start-up (the recovery read) and its schedule's start (the replay)."""
+    core = simulator(run_dir, seed)
+    core.prepare()
+    core.on_alive("learner", True)
 
 
 def resume(service: str, run_dir: Path) -> None:
@@ -112,7 +119,7 @@ def resume(service: str, run_dir: Path) -> None:
     elif service == "evaluator":
         evaluator(run_dir)._resume()
     else:
-        simulator(run_dir)._start_training()
+        resume_simulator(run_dir)
 
 
 SIM_NEW = f"state/{checkpoint_name(0, 0)}"
@@ -153,12 +160,11 @@ def write_real(service: str, run_dir: Path) -> Path:
     if service == "evaluator":
         evaluator(run_dir)._checkpoint()
         return run_dir / statefile.EVALUATOR_FILE
-    node = simulator(run_dir)
-    runner = node._train_runner()
+    runner = simulator(run_dir).train_runner()
     runner.start()
     for _ in range(25):
         runner.apply(2)
-    node._checkpoint(runner)
+    write_checkpoint(run_dir / "state", runner)
     (path,) = (run_dir / "state").glob("sim-train-*.safetensors")
     return path
 
@@ -205,7 +211,7 @@ def test_a_simulator_checkpoint_of_another_seed_is_refused(tmp_path: Path) -> No
     run_dir = tmp_path / "run"
     write_real("simulator", run_dir)
     with pytest.raises(StateFileError, match="another schedule or seed"):
-        simulator(run_dir, seed=2)._start_training()
+        resume_simulator(run_dir, seed=2)
 
 
 def test_a_refused_state_file_ends_the_service_with_one_line_and_exit_2(capsys) -> None:
@@ -288,8 +294,6 @@ def test_a_well_formed_file_with_wrong_values_is_refused_or_resumed_never_a_cras
                 resume(service, run_dir)
             except StateFileError:
                 refused += 1
-            except AttributeError as exc:  # the simulator past its resume: no Zenoh here
-                assert service == "simulator" and "declare_publisher" in str(exc), leaf
     assert refused > 0
 
 

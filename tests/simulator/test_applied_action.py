@@ -4,27 +4,16 @@ commanded one in lockstep, the fresh or the held one on the realtime clock's tic
 from __future__ import annotations
 
 import logging
-from types import SimpleNamespace
 
 import numpy as np
 
 from protocol.codec import decode, encode
 from protocol.keys import Keys
 from protocol.messages import Command, Frame
-from services.simulator.node import TRAIN, SimulatorNode
-from services.simulator.runner import EnvRunner, Phase
+from services.simulator.core import TRAIN, SimulatorCore
+from services.simulator.runner import EnvRunner, Message, Phase
+from services.simulator.settings import resolve
 from services.simulator.world import named_world
-
-
-class Sink:
-    def __init__(self) -> None:
-        self.sent: list[bytes] = []
-
-    def put(self, payload: bytes) -> None:
-        self.sent.append(payload)
-
-    def frames(self) -> list[Frame]:
-        return [decode(p, Frame) for p in self.sent]
 
 
 def test_runner_frames_carry_the_applied_action() -> None:
@@ -52,42 +41,47 @@ def test_runner_frames_carry_the_applied_action() -> None:
     assert any(f.subtask_end and f.applied_action is not None for f in frames)
 
 
-def node(realtime: bool) -> tuple[SimulatorNode, Sink]:
-    settings = SimpleNamespace(realtime=realtime, checkpoint_every=10**9, schedule=())
-    sim = SimulatorNode(None, Keys("applied"), settings, None, logging.getLogger("test.applied"),
-                        wait_for=())  # type: ignore[arg-type]  # fmt: skip
-    runner = EnvRunner(TRAIN, [Phase("straight", named_world("default"), 1000)], 3)
-    sink = Sink()
-    sim.envs[TRAIN] = runner
-    sim.frame_pubs[TRAIN] = sink
-    sim.event_pubs[TRAIN] = Sink()
-    sim._publish(runner, runner.start())
-    return sim, sink
+def core(realtime: bool) -> tuple[SimulatorCore, list[Message]]:
+    """A core with its training env open on one long sub-task, and what it published."""
+    schedule = [{"track": "straight", "steps": 1000}]
+    settings = resolve({"experiment": {"seed": 3, "realtime": realtime, "schedule": schedule}})
+    sent: list[Message] = []
+    sim = SimulatorCore(Keys("applied"), settings, None, logging.getLogger("test.applied"),
+                        sent.append, wait_for=())  # fmt: skip
+    sim.on_alive("learner", True)
+    assert TRAIN in sim.envs
+    return sim, sent
+
+
+def frames(sent: list[Message]) -> list[Frame]:
+    return [decode(encode(m), Frame) for m in sent if isinstance(m, Frame)]  # as the wire gives
 
 
 def test_lockstep_step_applies_and_reports_the_commanded_action() -> None:
-    sim, sink = node(realtime=False)
+    sim, sent = core(realtime=False)
+    runner = sim.envs[TRAIN]
     for action in (2, 5, 7, 1):
-        sim._step(sim.envs[TRAIN], action)
-        assert sink.frames()[-1].applied_action == action
+        assert runner.pending is not None
+        sim.on_command(TRAIN, Command.of(TRAIN, runner.pending.seq, action, 0))
+        assert frames(sent)[-1].applied_action == action
 
 
 def test_realtime_tick_reports_the_held_action_when_no_command_came() -> None:
-    sim, sink = node(realtime=True)
+    sim, sent = core(realtime=True)
     runner = sim.envs[TRAIN]
 
     def command(action: int) -> None:
         assert runner.pending is not None
-        sim.latest[TRAIN] = Command.of(TRAIN, runner.pending.seq, action, 0)
+        sim.on_command(TRAIN, Command.of(TRAIN, runner.pending.seq, action, 0))
 
-    sim._tick()  # nothing commanded yet: the initial hold, action 0
+    sim.tick()  # nothing commanded yet: the initial hold, action 0
     command(5)
-    sim._tick()  # fresh
-    sim._tick()  # late: 5 holds
+    sim.tick()  # fresh
+    sim.tick()  # late: 5 holds
     command(7)
-    sim._tick()  # fresh
-    sim.latest[TRAIN] = Command.of(TRAIN, 0, 2, 0)  # answers a frame long stepped past
-    sim._tick()  # stale command ignored: 7 holds
-    got = [f.applied_action for f in sink.frames() if not f.first]
+    sim.tick()  # fresh
+    sim.on_command(TRAIN, Command.of(TRAIN, 0, 2, 0))  # answers a frame long stepped past
+    sim.tick()  # stale command ignored: 7 holds
+    got = [f.applied_action for f in frames(sent) if not f.first]
     assert got[:5] == [0, 5, 5, 7, 7]
-    assert sim.missed == 3
+    assert (sim.missed, sim.late) == (3, 1)

@@ -9,11 +9,13 @@ from typing import Any
 
 import pytest
 
-from protocol.codec import decode, encode
+from protocol.codec import encode
 from protocol.keys import Keys, is_eval_env_id
-from protocol.messages import EnvControl, EnvControlReply, Frame, RunDone
+from protocol.messages import Command, EnvControl, EnvControlReply, Frame, RunDone
 from services.simulator.control import MAX_EVAL_ENVS, Refused, check_open
-from services.simulator.node import SimulatorNode
+from services.simulator.core import SimulatorCore
+from services.simulator.node import answer_control
+from services.simulator.runner import Message
 from services.simulator.settings import resolve
 from services.simulator.world import named_world
 
@@ -63,48 +65,19 @@ def test_eval_env_ids() -> None:
     assert not any(map(is_eval_env_id, ["eval-", "train", "eval-a/b", "x-eval-1", 3]))
 
 
-class FakePublisher:
-    def __init__(self, log: list[tuple[str, bytes]], key: str) -> None:
-        self.log, self.key = log, key
-
-    def put(self, payload: bytes) -> None:
-        self.log.append((self.key, payload))
-
-
-class FakeSession:
-    def __init__(self) -> None:
-        self.sent: list[tuple[str, bytes]] = []
-
-    def declare_publisher(self, key: str, **_: Any) -> FakePublisher:
-        return FakePublisher(self.sent, key)
-
-
-class FakeQuery:
-    def __init__(self, request: EnvControl | bytes) -> None:
-        raw = request if isinstance(request, bytes) else encode(request)
-        self.payload = type("P", (), {"to_bytes": lambda _self: raw})()
-        self.replies: list[EnvControlReply] = []
-
-    def reply(self, key: str, payload: bytes) -> None:
-        self.replies.append(decode(payload, EnvControlReply))
-
-    def drop(self) -> None:
-        pass
-
-
-def make_node(tmp_path: Path | None = None) -> tuple[SimulatorNode, FakeSession]:
-    session = FakeSession()
+def make_core(tmp_path: Path | None = None) -> tuple[SimulatorCore, list[Message]]:
+    sent: list[Message] = []
     settings = resolve({"experiment": {"train_steps": 5, "seed": 1}})
-    node = SimulatorNode(session, Keys("ctl"), settings, tmp_path,  # type: ignore[arg-type]
-                         logging.getLogger("test"))  # fmt: skip
-    return node, session
+    core = SimulatorCore(Keys("ctl"), settings, tmp_path, logging.getLogger("test"), sent.append)
+    return core, sent
 
 
-def ask(node: SimulatorNode, request: EnvControl | bytes) -> EnvControlReply:
-    query = FakeQuery(request)
-    node._on_control(query)  # type: ignore[arg-type]
-    assert len(query.replies) == 1
-    return query.replies[0]
+def ask(core: SimulatorCore, request: EnvControl | bytes, sent: list[Message]) -> EnvControlReply:
+    """The node's answer to a query's payload, and what it publishes after the reply."""
+    raw = request if isinstance(request, bytes) else encode(request)
+    reply, after = answer_control(core, raw)
+    sent.extend(after)
+    return reply
 
 
 def op(kind: str, env: str, track: str = "zero", **kw: Any) -> EnvControl:
@@ -113,44 +86,53 @@ def op(kind: str, env: str, track: str = "zero", **kw: Any) -> EnvControl:
 
 
 def test_refusals_are_counted_and_the_service_goes_on() -> None:
-    node, session = make_node()
+    core, sent = make_core()
     for request in (op("open", "eval-0", "no-such-track"), op("open", "eval-0", "../../x.json"),
                     op("open", "eval-0", overrides={"substeps": 10**8}),
                     op("close", "eval-9"), op("replay", "train"), op("open", "train")):  # fmt: skip
-        reply = ask(node, request)
+        reply = ask(core, request, sent)
         assert not reply.ok and reply.error, request
-    assert not ask(node, b"not a request").ok
-    assert node.rejects.as_dict()["control_refused"] == 6
-    assert "eval-0" not in node.envs and session.sent == []
-    # and a good request afterwards is served
-    reply = ask(node, op("open", "eval-0"))
+    malformed = ask(core, b"not a request", sent)
+    assert not malformed.ok and malformed.error == "malformed request"
+    assert core.rejects.as_dict()["control_refused"] == 6
+    assert "eval-0" not in core.envs and sent == []
+    # and a good request afterwards is served; its first frame follows the reply
+    reply, after = core.on_control(op("open", "eval-0"))
     assert reply.ok, reply
-    frames = [decode(p, Frame) for key, p in session.sent if key.endswith("/frame")]
-    assert [f.seq for f in frames] == [0] and frames[0].first
+    frames = [m for m in after if isinstance(m, Frame)]
+    assert [f.seq for f in frames] == [0] and frames[0].first and frames[0].env == "eval-0"
+    assert "eval-0" in core.envs
+    # a close of it is served too
+    assert core.on_control(op("close", "eval-0")) == (EnvControlReply("eval-0", True, ""), [])
+    assert "eval-0" not in core.envs
 
 
 def test_an_open_replies_only_once_its_env_has_started(monkeypatch: pytest.MonkeyPatch) -> None:
-    node, session = make_node()
+    core, sent = make_core()
 
     def broken(*_: Any, **__: Any) -> None:
         raise RuntimeError("track file vanished")
 
     monkeypatch.setattr("services.simulator.runner.Simulation", broken)
-    reply = ask(node, op("open", "eval-0"))
+    reply = ask(core, op("open", "eval-0"), sent)
     assert not reply.ok and "RuntimeError" in reply.error
-    assert "eval-0" not in node.envs and session.sent == []
+    assert "eval-0" not in core.envs and sent == []
+    assert core.rejects.as_dict() == {"control_refused": 1}
 
 
 def test_run_done_is_believed_only_after_the_schedule() -> None:
-    node, _ = make_node()
-    done = encode(RunDone(ok=True, reason="complete", results_path=""))
-    node._on_done(done)
-    assert not node.done and node.rejects.as_dict() == {"premature_done": 1}
-    node._start_training()
-    runner = node.envs["train"]
-    node._on_done(done)
-    assert not node.done
+    core, _ = make_core()
+    done = RunDone(ok=True, reason="complete", results_path="")
+    core.on_done(done)
+    assert not core.done and core.rejects.as_dict() == {"premature_done": 1}
+    core.on_alive("learner", True)
+    core.on_alive("evaluator", True)
+    assert core.started
+    runner = core.envs["train"]
+    core.on_done(done)
+    assert not core.done
     while not runner.done:
-        node._step(runner, 1)
-    node._on_done(done)
-    assert node.done
+        assert runner.pending is not None
+        core.on_command("train", Command.of("train", runner.pending.seq, 1, 0))
+    core.on_done(done)
+    assert core.done and core.rejects.as_dict() == {"premature_done": 2}

@@ -1,8 +1,8 @@
 """Several training envs (``[experiment].train_envs`` = N) over ``sim_processes`` = P simulator
 processes: the settings split every sub-task's steps among the envs and refuse what cannot run,
 shard k serves the envs i with i % P == k, env 0 is exactly a one-env run's env, and a run
-with N > 1 keeps no recovery state. Pure: the node is driven without Zenoh (sinks for
-publishers, a fake query for the control queryable)."""
+with N > 1 keeps no recovery state. Pure: the simulator's core is driven without Zenoh, what it
+publishes collected."""
 
 from __future__ import annotations
 
@@ -13,13 +13,12 @@ from typing import Any
 import numpy as np
 import pytest
 
-from protocol.codec import decode, encode
+from protocol.codec import encode
 from protocol.keys import Keys, train_env_id
 from protocol.messages import Command, EnvControl, EnvControlReply, Frame, SubtaskEvent
 from services.common.config_file import ConfigError
-from services.simulator import node as node_module
-from services.simulator.node import SimulatorNode
-from services.simulator.runner import EnvRunner
+from services.simulator.core import SimulatorCore
+from services.simulator.runner import EnvRunner, Message
 from services.simulator.settings import SimSettings, resolve, with_shard
 
 RUN = "train-envs"
@@ -29,9 +28,26 @@ def doc(**experiment: Any) -> dict[str, Any]:
     return {"experiment": {"run_id": RUN, "schedule": "paper", **experiment}}
 
 
-def node(settings: SimSettings, run_dir: Path | None = None) -> SimulatorNode:
-    return SimulatorNode(None, Keys(RUN), settings, run_dir, logging.getLogger("test.envs"),  # type: ignore[arg-type]
-                         wait_for=())  # fmt: skip
+def core(
+    settings: SimSettings, run_dir: Path | None = None, sent: list[Message] | None = None
+) -> SimulatorCore:
+    """A core that awaits no learner nor evaluator (only the other shards, if any)."""
+    sink: list[Message] = [] if sent is None else sent
+    return SimulatorCore(Keys(RUN), settings, run_dir, logging.getLogger("test.envs"),
+                         sink.append, wait_for=())  # fmt: skip
+
+
+def start(sim: SimulatorCore) -> None:
+    """Start the schedule as the node does: every awaited service present."""
+    for service in sorted(sim.wait_for) or ["learner"]:
+        sim.on_alive(service, True)
+    assert sim.started
+
+
+def step(sim: SimulatorCore, runner: EnvRunner, action: int) -> None:
+    """A lockstep command answering the runner's pending frame."""
+    assert runner.pending is not None
+    sim.on_command(runner.env_id, Command.of(runner.env_id, runner.pending.seq, action, 0))
 
 
 def first_frame(runner: EnvRunner) -> Frame:
@@ -104,8 +120,8 @@ def test_a_shard_outside_the_processes_is_refused(shard: int) -> None:
 
 # -- runners ----------------------------------------------------------------------------------
 def test_env_0_is_the_one_env_runs_runner_with_its_share_of_the_steps() -> None:
-    one = node(resolve(doc(train_steps=40)))._train_runner(0)
-    two = node(resolve(doc(train_steps=40, train_envs=2)))._train_runner(0)
+    one = core(resolve(doc(train_steps=40))).train_runner(0)
+    two = core(resolve(doc(train_steps=40, train_envs=2))).train_runner(0)
     assert (two.env_id, two.seed, two.stream, two.announce) == (
         one.env_id, one.seed, one.stream, one.announce,
     )  # fmt: skip
@@ -129,9 +145,9 @@ def test_env_0_is_the_one_env_runs_runner_with_its_share_of_the_steps() -> None:
 
 def test_env_1_has_its_own_deterministic_worlds() -> None:
     settings = resolve(doc(train_steps=40, train_envs=2))
-    env0 = node(settings)._train_runner(0)
-    env1 = node(settings)._train_runner(1)
-    again = node(settings)._train_runner(1)
+    env0 = core(settings).train_runner(0)
+    env1 = core(settings).train_runner(1)
+    again = core(settings).train_runner(1)
     assert (env1.env_id, env1.stream, env1.seed, env1.announce) == ("train-1", "train-1", 1, True)
     f0, f1, f1_again = first_frame(env0), first_frame(env1), first_frame(again)
     assert f1.env == "train-1"
@@ -139,119 +155,82 @@ def test_env_1_has_its_own_deterministic_worlds() -> None:
     assert encode(f1) == encode(f1_again)  # reproducible
 
 
-# -- the node ---------------------------------------------------------------------------------
-class Sink:
-    def __init__(self, key: str) -> None:
-        self.key = key
-        self.sent: list[bytes] = []
-
-    def put(self, payload: bytes) -> None:
-        self.sent.append(payload)
-
-
-@pytest.fixture
-def sinks(monkeypatch: pytest.MonkeyPatch) -> dict[str, Sink]:
-    """Every publisher the node declares, by key, as a sink."""
-    made: dict[str, Sink] = {}
-
-    def fake_publisher(_session: Any, key: str) -> Sink:
-        made[key] = Sink(key)
-        return made[key]
-
-    monkeypatch.setattr(node_module, "publisher", fake_publisher)
-    return made
-
-
-def test_a_shard_opens_only_its_training_envs(sinks: dict[str, Sink], tmp_path: Path) -> None:
-    keys = Keys(RUN)
+# -- the core ---------------------------------------------------------------------------------
+def test_a_shard_opens_only_its_training_envs(tmp_path: Path) -> None:
     settings = resolve(doc(train_steps=40, train_envs=3, sim_processes=2))
-    shard0 = node(with_shard(settings, 0), tmp_path)
-    shard1 = node(with_shard(settings, 1), tmp_path)
+    sent: list[Message] = []
+    shard0 = core(with_shard(settings, 0), tmp_path, sent)
+    shard1 = core(with_shard(settings, 1), tmp_path, sent)
     assert (shard0.service_name, shard1.service_name) == ("simulator", "simulator-1")
-    shard0._start_training()
-    assert shard0.training_started and sorted(shard0.envs) == ["train", "train-2"]
-    shard1._start_training()
+    # each shard awaits the other before its envs start
+    assert (shard0.wait_for, shard1.wait_for) == ({"simulator-1"}, {"simulator"})
+    shard0.on_alive("learner", True)
+    assert not shard0.started and shard0.envs == {}
+    start(shard0)
+    assert sorted(shard0.envs) == ["train", "train-2"]
+    start(shard1)
     assert sorted(shard1.envs) == ["train-1"]
     for env in ("train", "train-1", "train-2"):
-        events = [decode(p, SubtaskEvent) for p in sinks[keys.subtask(env)].sent]
-        frames = [decode(p, Frame) for p in sinks[keys.frame(env)].sent]
+        events = [m for m in sent if isinstance(m, SubtaskEvent) and m.env == env]
+        frames = [m for m in sent if isinstance(m, Frame) and m.env == env]
         assert [(e.kind, e.index, e.steps) for e in events] == [("start", 0, 13)]
         assert len(frames) == 1 and frames[0].first and frames[0].env == env
     # no recovery state with several envs: no checkpoint, no action log, even after steps
     for shard in (shard0, shard1):
         for runner in list(shard.envs.values()):
             for _ in range(13):
-                assert runner.pending is not None
-                shard._step(runner, 1)
-        assert shard.action_log is None
+                step(shard, runner, 1)
     assert not (tmp_path / "state").exists()
     assert all(r.phase_index == 1 for r in [*shard0.envs.values(), *shard1.envs.values()])
 
 
-def test_one_env_still_checkpoints_and_logs(sinks: dict[str, Sink], tmp_path: Path) -> None:
-    sim = node(resolve(doc(train_steps=40, checkpoint_every=5)), tmp_path)
-    sim._start_training()
-    assert sorted(sim.envs) == ["train"] and sim.action_log is not None
+def test_one_env_still_checkpoints_and_logs(tmp_path: Path) -> None:
+    sim = core(resolve(doc(train_steps=40, checkpoint_every=5)), tmp_path)
+    start(sim)
+    assert sorted(sim.envs) == ["train"]
     for _ in range(5):
-        sim._step(sim.envs["train"], 1)
+        step(sim, sim.envs["train"], 1)
     names = sorted(p.name for p in (tmp_path / "state").iterdir())
     assert "sim-actions.log" in names
+    assert (tmp_path / "state" / "sim-actions.log").stat().st_size == 5 * 9  # a record a step
     assert len([n for n in names if n.startswith("sim-train-")]) == 2  # at step 0 and 5
 
 
-def test_commands_of_another_shards_env_are_not_rejections(sinks: dict[str, Sink]) -> None:
-    keys = Keys(RUN)
+def test_commands_of_another_shards_env_are_not_rejections() -> None:
     settings = resolve(doc(train_steps=40, train_envs=2, sim_processes=2))
-    sim = node(with_shard(settings, 0))
-    sim._start_training()
-    theirs = Command.of("train-1", 0, 3, 0)
-    assert sim._decode_command(keys.cmd("train-1"), encode(theirs)) is None
-    mine = Command.of("train", 0, 3, 0)
-    assert sim._decode_command(keys.cmd("train"), encode(mine)) == mine
+    sent: list[Message] = []
+    sim = core(with_shard(settings, 0), sent=sent)
+    start(sim)
+    sent.clear()
+    sim.on_command("train-1", Command.of("train-1", 0, 3, 0))  # theirs: dropped
+    assert sent == [] and sim.rejects.as_dict() == {}
+    first = sim.envs["train"].pending
+    assert first is not None
+    sim.on_command("train", Command.of("train", first.seq, 3, 0))  # mine: stepped
+    assert [(m.env, m.seq, m.applied_action) for m in sent if isinstance(m, Frame)] == [
+        ("train", first.seq + 1, 3)
+    ]
     assert sim.rejects.as_dict() == {}
-    stranger = Command.of("eval-7", 0, 3, 0)
-    assert sim._decode_command(keys.cmd("eval-7"), encode(stranger)) is None
-    assert sum(sim.rejects.as_dict().values()) == 1  # an unknown env still is one
+    sim.on_command("eval-7", Command.of("eval-7", 0, 3, 0))
+    assert sim.rejects.as_dict() == {"unknown_env": 1}  # an unknown env still is one
 
 
-class FakeQuery:
-    def __init__(self, request: EnvControl) -> None:
-        self.payload = SimpleBytes(encode(request))
-        self.replies: list[EnvControlReply] = []
-
-    def reply(self, _key: str, payload: bytes) -> None:
-        self.replies.append(decode(payload, EnvControlReply))
-
-    def drop(self) -> None:
-        pass
-
-
-class SimpleBytes:
-    def __init__(self, data: bytes) -> None:
-        self.data = data
-
-    def to_bytes(self) -> bytes:
-        return self.data
-
-
-def control(sim: SimulatorNode, op: str, env: str) -> EnvControlReply:
-    query = FakeQuery(EnvControl(op=op, env=env, track="straight", overrides={}, seed=3,
-                                 from_seq=0))  # fmt: skip
-    sim._on_control(query)  # type: ignore[arg-type]
-    (reply,) = query.replies
+def control(sim: SimulatorCore, op: str, env: str) -> EnvControlReply:
+    reply, _ = sim.on_control(EnvControl(op=op, env=env, track="straight", overrides={}, seed=3,
+                                         from_seq=0))  # fmt: skip
     return reply
 
 
-def test_replay_is_refused_with_several_envs(sinks: dict[str, Sink], tmp_path: Path) -> None:
-    sim = node(resolve(doc(train_steps=40, train_envs=2)), tmp_path)
-    sim._start_training()
+def test_replay_is_refused_with_several_envs(tmp_path: Path) -> None:
+    sim = core(resolve(doc(train_steps=40, train_envs=2)), tmp_path)
+    start(sim)
     reply = control(sim, "replay", "train")
     assert not reply.ok and reply.error == "replay needs train_envs = 1"
 
 
-def test_the_evaluator_cannot_open_or_close_a_training_env(sinks: dict[str, Sink]) -> None:
-    sim = node(resolve(doc(train_steps=40, train_envs=3, sim_processes=2)))
-    sim._start_training()
+def test_the_evaluator_cannot_open_or_close_a_training_env() -> None:
+    sim = core(resolve(doc(train_steps=40, train_envs=3, sim_processes=2)))
+    start(sim)
     for env in ("train", "train-1", "train-2"):
         for op in ("open", "close"):
             reply = control(sim, op, env)
