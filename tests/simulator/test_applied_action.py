@@ -9,9 +9,9 @@ import numpy as np
 
 from protocol.codec import decode, encode
 from protocol.keys import Keys
-from protocol.messages import Command, Frame
+from protocol.messages import Command, Frame, Message
 from services.simulator.core import TRAIN, SimulatorCore
-from services.simulator.runner import EnvRunner, Message, Phase
+from services.simulator.runner import EnvRunner, Phase
 from services.simulator.settings import resolve
 from services.simulator.world import named_world
 

@@ -11,11 +11,18 @@ import pytest
 
 from protocol.codec import encode
 from protocol.keys import Keys, is_eval_env_id
-from protocol.messages import Command, EnvControl, EnvControlReply, Frame, RunDone
+from protocol.messages import (
+    Command,
+    ControlOp,
+    EnvControl,
+    EnvControlReply,
+    Frame,
+    Message,
+    RunDone,
+)
 from services.simulator.control import MAX_EVAL_ENVS, Refused, check_open
 from services.simulator.core import SimulatorCore
 from services.simulator.node import answer_control
-from services.simulator.runner import Message
 from services.simulator.settings import resolve
 from services.simulator.world import named_world
 
@@ -80,7 +87,7 @@ def ask(core: SimulatorCore, request: EnvControl | bytes, sent: list[Message]) -
     return reply
 
 
-def op(kind: str, env: str, track: str = "zero", **kw: Any) -> EnvControl:
+def op(kind: ControlOp, env: str, track: str = "zero", **kw: Any) -> EnvControl:
     return EnvControl(op=kind, env=env, track=track, overrides=kw.pop("overrides", {}),
                       seed=kw.pop("seed", 3), from_seq=kw.pop("from_seq", 0))  # fmt: skip
 

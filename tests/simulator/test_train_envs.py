@@ -15,10 +15,18 @@ import pytest
 
 from protocol.codec import encode
 from protocol.keys import Keys, train_env_id
-from protocol.messages import Command, EnvControl, EnvControlReply, Frame, SubtaskEvent
+from protocol.messages import (
+    Command,
+    ControlOp,
+    EnvControl,
+    EnvControlReply,
+    Frame,
+    Message,
+    SubtaskEvent,
+)
 from services.common.config_file import ConfigError
 from services.simulator.core import SimulatorCore
-from services.simulator.runner import EnvRunner, Message
+from services.simulator.runner import EnvRunner
 from services.simulator.settings import SimSettings, resolve, with_shard
 
 RUN = "train-envs"
@@ -215,7 +223,7 @@ def test_commands_of_another_shards_env_are_not_rejections() -> None:
     assert sim.rejects.as_dict() == {"unknown_env": 1}  # an unknown env still is one
 
 
-def control(sim: SimulatorCore, op: str, env: str) -> EnvControlReply:
+def control(sim: SimulatorCore, op: ControlOp, env: str) -> EnvControlReply:
     reply, _ = sim.on_control(EnvControl(op=op, env=env, track="straight", overrides={}, seed=3,
                                          from_seq=0))  # fmt: skip
     return reply
