@@ -31,11 +31,11 @@ from protocol.messages import Command, EnvControl, EnvControlReply, Message, Run
 from protocol.routes import key_of
 from protocol.session import publisher
 from services.common.runtime import run_service
-from services.simulator.core import TRAIN, WAIT_FOR, SimulatorCore
+from services.simulator.core import WAIT_FOR, SimulatorCore
 from services.simulator.runner import Message as EnvMessage
 from services.simulator.settings import SimSettings, resolve, with_shard
 
-__all__ = ["TRAIN", "WAIT_FOR", "SimulatorNode", "answer_control", "main"]
+__all__ = ["SimulatorNode", "answer_control", "main"]
 
 
 def answer_control(core: SimulatorCore, raw: bytes) -> tuple[EnvControlReply, list[EnvMessage]]:
