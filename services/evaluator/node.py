@@ -122,9 +122,9 @@ class EvaluatorNode:
                 time.sleep(0.2)  # let the done message leave before the session closes
         finally:
             core.close()
-            token.undeclare()  # type: ignore[no-untyped-call]
+            token.undeclare()
             for s in subs:
-                s.undeclare()  # type: ignore[no-untyped-call]
+                s.undeclare()
         return 0 if ok else 1
 
     def _dispatch(self, kind: str, key: str, payload: bytes) -> None:
@@ -165,7 +165,7 @@ class EvaluatorNode:
         if isinstance(msg, Command):
             if self.cmd_pub is None or self.cmd_pub[0] != key:
                 if self.cmd_pub is not None:
-                    self.cmd_pub[1].undeclare()  # type: ignore[no-untyped-call]
+                    self.cmd_pub[1].undeclare()
                 self.cmd_pub = (key, publisher(self.session, key))
             self.cmd_pub[1].put(encode(msg))
         elif isinstance(msg, RunDone) and self.done_pub is not None:

@@ -121,7 +121,8 @@ class DQNAgent:
         sources = batch.sources
         if not self.cache_targets or sum(s.n for s in sources) != len(batch):
             with torch.inference_mode():
-                return self.target(batch.next_obs)
+                q: torch.Tensor = self.target(batch.next_obs)
+                return q
         pieces, row = [], 0
         for src in sources:
             rows = batch.next_obs[row : row + src.n]
@@ -150,7 +151,8 @@ class DQNAgent:
         """Q_online of the current state, float32 (9,)."""
         with torch.inference_mode():
             x = torch.from_numpy(self.frames.tensor_array()).unsqueeze(0)
-            return self.online(x)[0].numpy()
+            q: np.ndarray = self.online(x)[0].numpy()
+            return q
 
     def greedy(self) -> int:
         """The greedy action on the current state (epsilon = 0), ties broken at random."""

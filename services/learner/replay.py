@@ -84,10 +84,10 @@ class Batch:
     def cat(first: Batch, second: Batch) -> Batch:
         """The two batches one after the other."""
         sources = first.sources + second.sources if first.sources and second.sources else ()
-        return Batch(
-            *(torch.cat([a, b]) for a, b in zip(_fields(first), _fields(second), strict=True)),
-            sources=sources,
+        obs, actions, rewards, next_obs, terminated = (
+            torch.cat([a, b]) for a, b in zip(_fields(first), _fields(second), strict=True)
         )
+        return Batch(obs, actions, rewards, next_obs, terminated, sources)
 
 
 def _fields(b: Batch) -> tuple[torch.Tensor, ...]:

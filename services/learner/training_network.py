@@ -28,8 +28,7 @@ def conv_backend(batch: int) -> Iterator[None]:
 
     :param batch: the batch size of the forward / backward passes inside the block.
     """
-    # torch leaves is_available unannotated
-    available: bool = torch.backends.mkldnn.is_available()  # type: ignore[no-untyped-call]
+    available: bool = torch.backends.mkldnn.is_available()
     previous = available and torch._C._get_mkldnn_enabled()
     wanted = previous and batch >= MKLDNN_MIN_BATCH
     if wanted == previous:

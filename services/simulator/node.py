@@ -139,11 +139,11 @@ class SimulatorNode:
         finally:
             core.write_stats()
             # zenoh's stubs leave undeclare() and drop() untyped
-            token.undeclare()  # type: ignore[no-untyped-call]
+            token.undeclare()
             if queryable is not None:
-                queryable.undeclare()  # type: ignore[no-untyped-call]
+                queryable.undeclare()
             for s in subs:
-                s.undeclare()  # type: ignore[no-untyped-call]
+                s.undeclare()
         return 0
 
     def _on_alive(self, sample: zenoh.Sample) -> None:
@@ -216,7 +216,7 @@ class SimulatorNode:
             query.reply(self.keys.control(), encode(reply))
         except zenoh.ZError as exc:  # the asker gave up waiting: what it asked is done anyway
             self.log.warning("control reply not sent: %s", exc)
-        query.drop()  # type: ignore[no-untyped-call]
+        query.drop()
         for msg in after:
             self._emit(msg)
 

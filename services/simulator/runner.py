@@ -15,7 +15,7 @@ import numpy as np
 
 from protocol.actions import CONTROL_PERIOD
 from protocol.codec import decode, encode
-from protocol.messages import Frame, SubtaskEvent
+from protocol.messages import Frame, SubtaskEvent, SubtaskKind
 from services.simulator.sim import Simulation, StepResult
 from services.simulator.world import FIELDS, WorldConfig, apply_overrides
 
@@ -268,7 +268,7 @@ class EnvRunner:
             applied_action=applied,
         )
 
-    def _event(self, kind: str) -> SubtaskEvent:
+    def _event(self, kind: SubtaskKind) -> SubtaskEvent:
         phase = self.phases[self.phase_index]
         return SubtaskEvent(
             env=self.env_id,

@@ -1,7 +1,8 @@
 """``trackshift sweep``: presets x seeds as parallel, independent ``trackshift up`` runs.
 
 Each run is its own ``trackshift up`` subprocess (which picks its own run id and free loopback
-ports) writing ``OUT/<preset>/seed<k>/``. The sweep
+ports) writing ``OUT/<preset>/seed<k>/``; with ``--transport inproc`` each ``up`` runs the three
+services' cores in its own process (the same results, no Zenoh). The sweep
 
 - resumes: a run whose ``results.json`` exists is skipped (``up`` writes it atomically, last); a
   run directory without one is a partial run, which ``up`` resumes from the services'
@@ -43,6 +44,7 @@ from services.common.runlock import RunDirInUse, RunLock
 from services.common.runtime import STOP_SIGNALS, atomic_write_json, interrupt_once
 from trackshift.run.rundir import RESULTS, check_clearable, clear_run_dir, in_use
 from trackshift.run.supervisor import Child
+from trackshift.run.up import TRANSPORTS
 
 SCHEMA = "trackshift.sweep/1"
 MAX_JOBS = 256
@@ -84,6 +86,9 @@ class SweepConfig:
     """No progress lines."""
     fresh: bool = False
     """Clear a partial run's directory and run it from scratch instead of resuming it."""
+    transport: str = "zenoh"
+    """How each ``up`` wires its services (``up --transport``): ``zenoh`` (three processes) or
+    ``inproc`` (the three cores in one process: the same results, one process per run)."""
 
     def __post_init__(self) -> None:
         if not self.presets or any(not p or "/" in p or p.startswith(".") for p in self.presets):
@@ -104,6 +109,8 @@ class SweepConfig:
                 raise ValueError(f"{flag}: an integer in 1..{MAX_STEPS}, got {value!r}")
         if not self.up_command:
             raise ValueError("up_command: empty")
+        if self.transport not in TRANSPORTS:
+            raise ValueError(f"transport: one of {', '.join(TRANSPORTS)}, got {self.transport!r}")
 
     def overrides(self) -> list[str]:
         """The options every run gets besides preset, seed and run directory."""
@@ -116,6 +123,8 @@ class SweepConfig:
             args += ["--train-steps", str(self.train_steps)]
         if self.eval_steps is not None:
             args += ["--eval-steps", str(self.eval_steps)]
+        if self.transport != "zenoh":
+            args += ["--transport", self.transport]
         return args
 
 
@@ -414,6 +423,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="clear partial runs and run them from scratch (default: resume them from their "
         "checkpoints); finished runs are skipped either way",
     )
+    p.add_argument(
+        "--transport",
+        choices=TRANSPORTS,
+        default="zenoh",
+        help="how each run wires its services, as `up --transport`: zenoh (default, three "
+        "processes a run) or inproc (one process a run, the same results)",
+    )
     p.add_argument("--no-report", action="store_true", help="do not write OUT/report/")
     p.add_argument("--quiet", action="store_true", help="only failures and the final summary")
     return p
@@ -451,6 +467,7 @@ def config_from_args(args: argparse.Namespace) -> SweepConfig:
         report=not args.no_report,
         quiet=args.quiet,
         fresh=args.fresh,
+        transport=args.transport,
     )
     if args.up_command is None:
         _check_experiments(cfg)

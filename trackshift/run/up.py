@@ -40,7 +40,7 @@ import json
 import signal
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -337,7 +337,7 @@ def in_process(args: argparse.Namespace, exp: Experiment, run_dir: Path) -> int:
         return 2
     run_dir.mkdir(parents=True, exist_ok=True)
     atomic_write_json(run_dir / CONFIG, exp.document)
-    say = (lambda *_: None) if args.quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
+    say = sayer(args.quiet)
     say(f"run {exp.run_id} in process: preset {exp.learner.preset}, seed {exp.sim.seed}, "
         f"dir {run_dir}")  # fmt: skip
     previous = {sig: signal.getsignal(sig) for sig in STOP_SIGNALS}
@@ -372,7 +372,7 @@ def supervise(args: argparse.Namespace, exp: Experiment, run_dir: Path, stall_s:
     services = [Child(n, cmds[n], log_path(run_dir, n)) for n in names]
     # Several training envs keep no checkpoints: a restarted service could not catch up.
     restarts = args.restarts if exp.sim.train_envs == 1 else 0
-    say = (lambda *_: None) if args.quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
+    say = sayer(args.quiet)
     say(f"run {exp.run_id}: preset {exp.learner.preset}, seed {exp.sim.seed}, dir {run_dir}")
     interrupted = False
     failed: list[str] = []
@@ -500,6 +500,13 @@ def supervise(args: argparse.Namespace, exp: Experiment, run_dir: Path, stall_s:
     for line in _service_report(run_dir, services):
         print(line)
     return 0
+
+
+def sayer(quiet: bool) -> Callable[[str], None]:
+    """Where progress lines go: stderr, or nowhere with ``--quiet``."""
+    if quiet:
+        return lambda _msg: None
+    return lambda msg: print(msg, file=sys.stderr, flush=True)
 
 
 def _check_listen(endpoints: Sequence[str]) -> None:

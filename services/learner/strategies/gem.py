@@ -43,7 +43,8 @@ def project_gem(
     gram = 0.5 * (gram + gram.T) + eps * np.eye(k)
     linear = -(mem @ g64)
     v = quadprog.solve_qp(gram, linear, np.eye(k), np.full(k, float(margin)))[0]
-    return mem.T @ v + g64
+    projected: np.ndarray = mem.T @ v + g64
+    return projected
 
 
 @register("gem")
