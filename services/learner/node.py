@@ -102,7 +102,8 @@ class LearnerNode:
         core.start()
         token = self.session.liveliness().declare_token(k.alive("learner"))
         self.log.info("learner up: preset %s, run %s", core.settings.preset, k.run_id)
-        t_stats = time.monotonic()
+        # The first stats go out with the first frame: a watchdog then knows training began.
+        t_stats = time.monotonic() - STATS_PERIOD_S
         steps_at_stats = 0
         diverged = False
         try:
