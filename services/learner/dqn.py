@@ -31,6 +31,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from protocol.actions import N_ACTIONS
+from services.learner.agents import DivergenceError
 from services.learner.config import LearnerConfig
 from services.learner.epsilon import make_schedule
 from services.learner.replay import Batch, Transition, TransitionStore
@@ -41,10 +42,6 @@ from services.learner.training_network import conv_backend, make_network
 from services.policy.greedy import greedy_action
 from services.policy.observation import FrameStack, Observation
 from services.policy.snapshot import SNAPSHOT_FORMAT, PolicyData, pack_arrays
-
-
-class DivergenceError(RuntimeError):
-    """The loss became NaN or infinite; the caller should fall back to its last good checkpoint."""
 
 
 def td_targets(

@@ -1,4 +1,5 @@
-"""`[learner] act_first = true` through `trackshift up`: a complete run, repeatable bit for bit."""
+"""`[learner] act_first = true` through `trackshift up`: a complete run over Zenoh (where the
+updates overlap the simulator's step), repeated bit for bit by the in-process runner."""
 
 from __future__ import annotations
 
@@ -26,9 +27,9 @@ def test_act_first_run_completes_and_repeats_bit_for_bit(tiny_up, tmp_path) -> N
     off.write_text(FAST)
     common = ("--preset", "dqn-er", "--seed", "3")
     runs = {}
-    for name, cfg in (("a", on), ("b", on), ("plain", off)):
-        proc, run_dir = tiny_up(*common, "--config", str(cfg), name=name, steps=STEPS,
-                                evals=EVALS)  # fmt: skip
+    for name, cfg, transport in (("a", on, "zenoh"), ("b", on, "inproc"), ("plain", off, "inproc")):
+        proc, run_dir = tiny_up(*common, "--config", str(cfg), "--transport", transport,
+                                name=name, steps=STEPS, evals=EVALS)  # fmt: skip
         assert proc.returncode == 0, proc.stderr[-3000:]
         runs[name] = (load_results(run_dir), run_dir)
     a, dir_a = runs["a"]

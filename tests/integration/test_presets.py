@@ -6,6 +6,7 @@ import json
 
 import pytest
 
+from services.learner.presets import PRESETS
 from tests.integration.conftest import load_results
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(400)]
@@ -17,11 +18,17 @@ record = false
 """
 
 
-@pytest.mark.parametrize("preset", ["dqn-er", "ddqn-er", "dqn-gem", "dqn-agem", "dqn-nsr"])
+DEEP = [name for name, config in PRESETS.items() if config.algorithm != "qtable"]
+
+
+@pytest.mark.parametrize("preset", DEEP)
 def test_every_deep_preset_completes_a_run(tiny_up, tmp_path, preset) -> None:
+    # In process: the same cores as over Zenoh (tests/integration/test_transports.py), which
+    # runs four of these presets over both.
     cfg = tmp_path / "fast.toml"
     cfg.write_text(FAST)
-    proc, run_dir = tiny_up("--preset", preset, "--config", str(cfg), steps=60, evals=40)
+    proc, run_dir = tiny_up("--preset", preset, "--config", str(cfg), "--transport", "inproc",
+                            steps=60, evals=40)  # fmt: skip
     assert proc.returncode == 0, proc.stderr[-3000:]
     results = load_results(run_dir)
     assert results["preset"] == preset
@@ -36,7 +43,7 @@ def test_algorithm_option_switches_to_double_dqn(tiny_up, tmp_path) -> None:
     cfg = tmp_path / "fast.toml"
     cfg.write_text(FAST)
     proc, run_dir = tiny_up("--preset", "dqn-er", "--algorithm", "double", "--config", str(cfg),
-                            steps=30, evals=20)  # fmt: skip
+                            "--transport", "inproc", steps=30, evals=20)  # fmt: skip
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert json.loads((run_dir / "config.json").read_text())["learner"]["algorithm"] == "double"
 

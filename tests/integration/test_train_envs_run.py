@@ -1,6 +1,7 @@
 """A whole run whose learner acts in several training envs at once (``train_envs`` > 1), over
-real processes: it completes, repeats bit for bit, and spreading the envs over simulator
-processes (``sim_processes``) changes nothing of what is learned."""
+real processes: it completes, and spreading the envs over simulator processes
+(``sim_processes``), or running every core in one process, changes nothing of what is learned:
+the results equal but for their timing."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ import json
 
 import pytest
 
-from tests.integration.conftest import history_figures, load_results
+from tests.integration.conftest import load_results
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(900)]
 
@@ -28,15 +29,15 @@ record = false
 
 def test_two_envs_complete_repeat_and_do_not_depend_on_the_process_split(tiny_up, tmp_path):
     runs = {}
-    for name, envs, processes in (
-        ("a", 2, 2),
-        ("b", 2, 2),
-        ("one_process", 2, 1),
-        ("single", 1, 1),
+    for name, envs, processes, transport in (
+        ("a", 2, 2, "zenoh"),  # two simulator processes
+        ("one_process", 2, 1, "inproc"),  # every core in one process
+        ("single", 1, 1, "inproc"),
     ):
         cfg = tmp_path / f"{name}.toml"
         cfg.write_text(config(envs, processes))
         proc, run_dir = tiny_up("--preset", "dqn-er", "--seed", "3", "--config", str(cfg),
+                                "--run-id", f"envs-{envs}", "--transport", transport,
                                 name=name, steps=STEPS, evals=EVALS)  # fmt: skip
         assert proc.returncode == 0, proc.stderr[-3000:]
         runs[name] = (load_results(run_dir), run_dir)
@@ -49,13 +50,15 @@ def test_two_envs_complete_repeat_and_do_not_depend_on_the_process_split(tiny_up
         assert s["history"]["steps"] == STEPS // 2  # the first env's share
         assert s["last_policy"]["steps"] == EVALS
     assert a["timing"]["train_envs"] == 2 and a["timing"]["env_steps_per_s"] > 0
-    # repeatable, and the same whether the envs share a simulator process or not
-    for other in ("b", "one_process"):
-        results = runs[other][0]
-        assert history_figures(results) == history_figures(a), other
-        assert [s["last_policy"] for s in results["subtasks"]] == [
-            s["last_policy"] for s in a["subtasks"]
-        ], other
+    # The same results, but for their timing, whether the envs share a process or not (and
+    # over Zenoh or by direct calls): what is learned does not depend on the process split.
+    one = runs["one_process"][0]
+    assert {k: v for k, v in one.items() if k != "timing"} == {
+        k: v for k, v in a.items() if k != "timing"
+    }
+    assert (runs["one_process"][1] / "episodes.csv").read_text() == (
+        dir_a / "episodes.csv"
+    ).read_text()
     # and the second env changes what is learned (it is not ignored)
     single = runs["single"][0]
     assert [s["last_policy"] for s in single["subtasks"]] != [

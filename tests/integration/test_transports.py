@@ -19,8 +19,9 @@ CASES = {
     "dqn-er": ("dqn-er", "", 60, 30),
     "dqn-agem": ("dqn-agem", "", 40, 20),
     "dqn-nsr": ("dqn-nsr", "", 40, 20),
-    "dqn-er-2-envs": ("dqn-er", "train_envs = 2\n", 60, 30),
 }
+"""Two training envs over two simulator processes against one process:
+tests/integration/test_train_envs_run.py."""
 
 
 def _run(tmp_path: Path, name: str, case: str, *transport: str) -> dict[str, Any]:
@@ -49,23 +50,6 @@ def test_in_process_results_equal_the_zenoh_lockstep_runs(tmp_path: Path, case: 
     # Not vacuous: both trained and evaluated every sub-task the schedule has.
     assert all(t["train_steps"] > 0 and t["eval_steps"] > 0 for t in timing)
     assert len(over_zenoh["subtasks"]) == 3 and over_zenoh["matrix"]
-
-
-@pytest.mark.slow
-@pytest.mark.timeout(600)
-def test_a_sweep_runs_in_process(tmp_path: Path) -> None:
-    out = tmp_path / "sweep"
-    proc = run_cli("sweep", "--presets", "qtable", "--seeds", "2", "--train-steps", "100",
-                   "--eval-steps", "20", "--transport", "inproc", "--out", str(out), "--quiet",
-                   timeout=500)  # fmt: skip
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    runs = [json.loads((out / "qtable" / f"seed{k}" / "results.json").read_text()) for k in (1, 2)]
-    assert [r["seed"] for r in runs] == [1, 2]
-    sweep = json.loads((out / "sweep.json").read_text())
-    assert sweep["overrides"][-2:] == ["--transport", "inproc"]
-    for k in (1, 2):  # one process a run: the cores' log, no service logs
-        logs = sorted(p.name for p in (out / "qtable" / f"seed{k}" / "logs").iterdir())
-        assert logs == ["inproc.log"]
 
 
 @pytest.mark.timeout(120)

@@ -28,20 +28,25 @@ def check_schema(results: dict) -> None:
     assert results["overall"]["history"]["sum_reward"] == pytest.approx(total)
 
 
-@pytest.mark.parametrize("preset", ["qtable", "qtable-speedy"])
-def test_up_writes_results_for_each_qtable_preset(tiny_up, preset) -> None:
-    proc, run_dir = tiny_up("--preset", preset, "--seed", "1")
+@pytest.mark.parametrize(
+    ("preset", "transport"), [("qtable", "zenoh"), ("qtable-speedy", "inproc")]
+)
+def test_up_writes_results_for_each_qtable_preset(tiny_up, preset, transport) -> None:
+    proc, run_dir = tiny_up("--preset", preset, "--seed", "1", "--transport", transport)
     assert proc.returncode == 0, proc.stderr[-3000:]
     results = load_results(run_dir)
     check_schema(results)
     assert results["preset"] == preset and results["seed"] == 1
     assert "overall" in proc.stdout  # the paper-style table is printed
-    # Three services, three OS processes (each log line carries its pid).
-    pids = set()
-    for name in ("simulator", "learner", "evaluator"):
-        log = (run_dir / "logs" / f"{name}.log").read_text()
-        pids |= set(re.findall(rf" {name} \[pid (\d+)\]", log))
-    assert len(pids) == 3
+    if transport == "zenoh":  # three services, three OS processes (each log line has its pid)
+        pids = set()
+        for name in ("simulator", "learner", "evaluator"):
+            log = (run_dir / "logs" / f"{name}.log").read_text()
+            pids |= set(re.findall(rf" {name} \[pid (\d+)\]", log))
+        assert len(pids) == 3
+    else:  # one process, the three cores' log lines in one file
+        log = (run_dir / "logs" / "inproc.log").read_text()
+        assert all(f"trackshift.inproc.{name}" in log for name in ("simulator", "learner"))
     assert (run_dir / "config.json").exists()
     assert (run_dir / LEARNER_FILE).exists()
     # The Rerun recording: valid, with one reward row per training step and every evaluation.
@@ -67,9 +72,11 @@ def test_up_writes_results_for_each_qtable_preset(tiny_up, preset) -> None:
 
 
 def test_same_seed_same_history_other_seed_differs(tiny_up) -> None:
-    a, dir_a = tiny_up("--preset", "qtable", "--seed", "7", name="a")
-    b, dir_b = tiny_up("--preset", "qtable", "--seed", "7", name="b")
-    c, dir_c = tiny_up("--preset", "qtable", "--seed", "8", name="c")
+    # In process: the cores are the same as over Zenoh (tests/integration/test_transports.py).
+    inproc = ("--transport", "inproc")
+    a, dir_a = tiny_up("--preset", "qtable", "--seed", "7", *inproc, name="a")
+    b, dir_b = tiny_up("--preset", "qtable", "--seed", "7", *inproc, name="b")
+    c, dir_c = tiny_up("--preset", "qtable", "--seed", "8", *inproc, name="c")
     for proc in (a, b, c):
         assert proc.returncode == 0, proc.stderr[-3000:]
     ra, rb, rc = (load_results(d) for d in (dir_a, dir_b, dir_c))

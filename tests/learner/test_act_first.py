@@ -23,7 +23,7 @@ from services.learner.agents import make_agent
 from services.learner.config import ConfigError, LearnerConfig
 from services.learner.core import LearnerCore
 from services.learner.describe import describe
-from services.learner.dqn import DivergenceError
+from services.learner.agents import DivergenceError
 from services.learner.presets import get_preset
 from services.learner.settings import LearnerSettings
 from services.policy.observation import Observation

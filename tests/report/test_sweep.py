@@ -141,9 +141,19 @@ def test_bad_options_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) 
 @pytest.mark.slow
 @pytest.mark.timeout(600)
 def test_real_sweep_two_presets_two_seeds_then_resume(tmp_path: Path) -> None:
-    """The real `trackshift up`, tiny budgets; the second call must not re-run anything."""
+    """The real `trackshift up` (in process: one process a run), tiny budgets; the second call
+    must not re-run anything."""
     out = tmp_path / "sweep"
-    argv = ["--presets", "qtable,qtable-speedy", "--seeds", "2", "--jobs", "2"]
+    argv = [
+        "--presets",
+        "qtable,qtable-speedy",
+        "--seeds",
+        "2",
+        "--jobs",
+        "2",
+        "--transport",
+        "inproc",
+    ]
     argv += ["--out", str(out), "--train-steps", "300", "--eval-steps", "100", "--quiet"]
     code = main(argv)
     state = json.loads((out / "sweep.json").read_text())
@@ -154,6 +164,10 @@ def test_real_sweep_two_presets_two_seeds_then_resume(tmp_path: Path) -> None:
     for rel in before:
         doc = json.loads((out / rel).read_text())
         assert doc["preset"] == rel.split("/")[0]
+    assert state["overrides"][-2:] == ["--transport", "inproc"]
+    for rel in before:  # one process a run: the cores' log, no service logs
+        logs = (out / rel).parent / "logs"
+        assert sorted(p.name for p in logs.iterdir()) == ["inproc.log"]
     md = (out / "report" / "tables.md").read_text()
     assert "| qtable | 2 |" in md and "| qtable-speedy | 2 |" in md
     assert main(argv) == 0
