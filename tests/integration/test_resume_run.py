@@ -2,7 +2,9 @@
 
 A run stopped with SIGINT midway (after checkpoints of all three services) and started again
 with the same options must keep its run id and end with the results of an uninterrupted run of
-the same seed, every field equal except the wall-clock timing.
+the same seed, every field equal except the wall-clock timing. The run is stopped over Zenoh and
+resumed in process (``--transport inproc``): the state files are the cores', whichever runner
+drove them, so either resumes the other's run.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ from trackshift.experiment import resolve_experiment
 from trackshift.run.rundir import clear_run_dir, document_differences, resume_experiment
 
 TRAIN_STEPS = 2000
+INPROC = ("--transport", "inproc")
 CONFIG = """
 [experiment]
 checkpoint_every = 500
@@ -63,7 +66,7 @@ def test_interrupted_run_resumes_to_the_results_of_an_uninterrupted_one(tmp_path
     cfg = tmp_path / "exp.toml"
     cfg.write_text(CONFIG)
     clean = run_cli("up", *_args(cfg, 5), "--run-dir", str(tmp_path / "clean"), "--quiet",
-                    timeout=400)  # fmt: skip
+                    *INPROC, timeout=400)  # fmt: skip
     assert clean.returncode == 0, clean.stderr[-3000:]
 
     # Stop `up` with SIGINT inside the second sub-task, once every service has checkpointed.
@@ -108,13 +111,14 @@ def test_interrupted_run_resumes_to_the_results_of_an_uninterrupted_one(tmp_path
     assert {p.name: p.read_bytes() for p in (run_dir / "logs").iterdir()} == logs_before
 
     # The same options again: resumed from the checkpoints, under the same run id.
-    resumed = run_cli("up", *_args(cfg, 5), "--run-dir", str(run_dir), "--quiet", timeout=400)
+    resumed = run_cli("up", *_args(cfg, 5), "--run-dir", str(run_dir), "--quiet", *INPROC,
+                      timeout=400)  # fmt: skip
     assert resumed.returncode == 0, resumed.stderr[-3000:]
     assert f"resuming run {run_id} in {run_dir}: training from step " in resumed.stderr
-    logs = {n: _read(run_dir / "logs" / f"{n}.log") for n in ("simulator", "learner", "evaluator")}
-    assert "resumed the training env at step" in logs["simulator"]
-    assert "resumed from the checkpoint at step" in logs["learner"]
-    assert "resumed: training frame" in logs["evaluator"]
+    log = _read(run_dir / "logs" / "inproc.log")
+    assert "trackshift.inproc.simulator: resumed the training env at step" in log
+    assert "trackshift.inproc.learner: resumed from the checkpoint at step" in log
+    assert "trackshift.inproc.evaluator: resumed: training frame" in log
     a, b = load_results(tmp_path / "clean"), load_results(run_dir)
     assert b["run_id"] == run_id
     assert json.loads((run_dir / "config.json").read_text())["experiment"]["run_id"] == run_id
@@ -131,13 +135,13 @@ def test_interrupted_run_resumes_to_the_results_of_an_uninterrupted_one(tmp_path
 
     # --fresh clears a partial run of another experiment and starts that one from scratch.
     fresh = run_cli("up", *_args(cfg, 6, steps=300, evals=50), "--run-dir", str(partial_copy),
-                    "--fresh", "--quiet")  # fmt: skip
+                    "--fresh", "--quiet", *INPROC)  # fmt: skip
     assert fresh.returncode == 0, fresh.stderr[-3000:]
     assert "--fresh: cleared" in fresh.stderr and "resuming" not in fresh.stderr
     c = load_results(partial_copy)
     assert c["seed"] == 6 and c["run_id"] != run_id
     assert [s["train_steps"] for s in c["subtasks"]] == [300, 300, 300]
-    assert "resumed" not in _read(partial_copy / "logs" / "simulator.log")
+    assert "resumed" not in _read(partial_copy / "logs" / "inproc.log")
 
 
 def _experiment(**overrides: Any) -> Any:
