@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any
 
 PRESETS = ("dqn-er", "ddqn-er", "dqn-agem", "dqn-gem", "dqn-nsr")
-"""The issue's deep presets, in the order RESULTS.md lists them; others follow by name."""
+"""The deep presets compared, in the order RESULTS.md lists them; others follow by name."""
 
 
 def run_row(results: dict[str, Any]) -> dict[str, Any]:

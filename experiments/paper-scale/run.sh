@@ -1,5 +1,5 @@
 #!/bin/bash
-# The paper-scale study (issue 8, docs/RESULTS.md): every preset named (default: all seven) at the
+# The paper-scale study (docs/RESULTS.md): every preset named (default: all seven) at the
 # paper's protocol (schedule paper, 3 x 50,000 training steps, 5,000 evaluation steps per frozen
 # policy), seeds 1-3, each with the setting the reduced-scale search chose when this folder has a
 # <preset>.toml for it. Run from the repository root:

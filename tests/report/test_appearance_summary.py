@@ -41,7 +41,7 @@ def test_rows_per_seed_in_preset_order(tmp_path: Path) -> None:
     for preset, seed in [("mine", 1), ("dqn-agem", 2), ("dqn-er", 2), ("dqn-er", 1)]:
         _run(tmp_path, preset, seed)
     table = _script().collect(tmp_path)
-    assert list(table) == ["dqn-er", "dqn-agem", "mine"]  # the order, then the rest
+    assert list(table) == ["dqn-er", "dqn-agem", "mine"]  # the comparison's order, then the rest
     assert [r["seed"] for r in table["dqn-er"]] == [1, 2]
     row = table["dqn-er"][0]
     # forgetting of S1: after S1 0.4, final 0.1; of S2: after S2 0.45, final 0.35
