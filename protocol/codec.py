@@ -28,6 +28,7 @@ import json
 import logging
 import math
 import threading
+from collections.abc import Callable
 from typing import Any, Final, TypeVar
 
 import numpy as np
@@ -347,6 +348,24 @@ def try_decode(
     """
     try:
         return decode(payload, expected)
+    except ProtocolError as exc:
+        counter.reject(key, exc.reason, exc.detail)
+        return None
+
+
+P = TypeVar("P")
+
+
+def try_parse(parse: Callable[[str], P], key: str, counter: RejectCounter) -> P | None:
+    """A key's variable part by ``parse`` (a ``Keys.parse_*`` method), or None with the
+    rejection counted: what every node does with the concrete key a sample came on.
+
+    :param parse: raises `ProtocolError` for a key it does not accept.
+    :param key: the sample's key.
+    :param counter: where rejections are counted.
+    """
+    try:
+        return parse(key)
     except ProtocolError as exc:
         counter.reject(key, exc.reason, exc.detail)
         return None

@@ -15,8 +15,7 @@ from typing import Any
 
 import zenoh
 
-from protocol.codec import RejectCounter, encode, try_decode
-from protocol.errors import ProtocolError
+from protocol.codec import RejectCounter, encode, try_decode, try_parse
 from protocol.keys import TRAIN_ENV, Keys
 from protocol.messages import (
     Command,
@@ -130,25 +129,18 @@ class EvaluatorNode:
     def _dispatch(self, kind: str, key: str, payload: bytes) -> None:
         core = self.core
         if kind == "frame":
-            try:
-                env = self.keys.parse_frame(key)
-            except ProtocolError as exc:
-                core.rejects.reject(key, exc.reason)
-                return
-            frame = try_decode(payload, Frame, key, core.rejects)
-            if frame is not None:
+            env = try_parse(self.keys.parse_frame, key, core.rejects)
+            frame = None if env is None else try_decode(payload, Frame, key, core.rejects)
+            if env is not None and frame is not None:
                 core.on_frame(env, frame, digest_of(payload))
         elif kind == "stats":
             stats = try_decode(payload, LearnerStats, key, core.rejects)
             if stats is not None:
                 core.on_stats(stats)
         elif kind == "alive":
-            try:
-                service = self.keys.parse_alive(key)
-            except ProtocolError as exc:
-                core.rejects.reject(key, exc.reason)
-                return
-            core.on_alive(service, bool(payload))
+            service = try_parse(self.keys.parse_alive, key, core.rejects)
+            if service is not None:
+                core.on_alive(service, bool(payload))
         elif kind == "subtask":
             event = try_decode(payload, SubtaskEvent, key, core.rejects)
             if event is not None:

@@ -16,8 +16,7 @@ from typing import Any
 
 import zenoh
 
-from protocol.codec import RejectCounter, encode, try_decode
-from protocol.errors import ProtocolError
+from protocol.codec import RejectCounter, encode, try_decode, try_parse
 from protocol.keys import Keys
 from protocol.messages import Frame, Message, RunDone
 from protocol.routes import key_of
@@ -150,12 +149,9 @@ class LearnerNode:
                 core.on_done(done)
         else:
             key, present = payload
-            try:
-                service = self.keys.parse_alive(key)
-            except ProtocolError as exc:
-                core.rejects.reject(key, exc.reason)
-                return
-            core.on_alive(service, present)
+            service = try_parse(self.keys.parse_alive, key, core.rejects)
+            if service is not None:
+                core.on_alive(service, present)
 
     def _on_snapshot_query(self, query: zenoh.Query) -> None:
         # Runs in a Zenoh thread: a dict lookup and a reply, nothing that blocks.

@@ -24,8 +24,7 @@ from typing import Any
 import zenoh
 
 from protocol.actions import CONTROL_PERIOD
-from protocol.codec import encode, try_decode
-from protocol.errors import ProtocolError
+from protocol.codec import encode, try_decode, try_parse
 from protocol.keys import Keys
 from protocol.messages import Command, EnvControl, EnvControlReply, Message, RunDone
 from protocol.routes import key_of
@@ -186,21 +185,14 @@ class SimulatorNode:
     def _handle(self, kind: str, key: str, payload: Any) -> None:
         core = self.core
         if kind == "cmd":
-            try:
-                env = self.keys.parse_cmd(key)
-            except ProtocolError as exc:
-                core.rejects.reject(key, exc.reason)
-                return
-            cmd = try_decode(payload, Command, key, core.rejects)
-            if cmd is not None:
+            env = try_parse(self.keys.parse_cmd, key, core.rejects)
+            cmd = None if env is None else try_decode(payload, Command, key, core.rejects)
+            if env is not None and cmd is not None:
                 core.on_command(env, cmd)
         elif kind == "alive":
-            try:
-                service = self.keys.parse_alive(key)
-            except ProtocolError as exc:
-                core.rejects.reject(key, exc.reason)
-                return
-            core.on_alive(service, bool(payload))
+            service = try_parse(self.keys.parse_alive, key, core.rejects)
+            if service is not None:
+                core.on_alive(service, bool(payload))
         elif kind == "control":
             self._on_control(payload)
         elif kind == "done":

@@ -21,8 +21,8 @@ from tests.evaluator.fakes import (
     StubSimulator,
     announce,
     subtask_event,
-    train_stream,
 )
+from tests.streams import frame_stream as train_stream
 
 SEED = 3
 

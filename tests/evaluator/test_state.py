@@ -8,7 +8,8 @@ from protocol.keys import Keys
 from protocol.messages import EvalResult
 from services.common import statefile
 from services.evaluator.settings import resolve
-from tests.evaluator.fakes import FakeClock, Rig, announce, subtask_event, train_stream
+from tests.evaluator.fakes import FakeClock, Rig, announce, subtask_event
+from tests.streams import frame_stream as train_stream
 
 # The evaluator believes only sub-task events that fit the schedule it resolves: this one.
 DOC = {

@@ -26,6 +26,7 @@ from services.learner.describe import describe
 from services.learner.presets import get_preset
 from services.learner.settings import LearnerSettings
 from services.policy.observation import Observation
+from tests.streams import frame_stream
 
 from .helpers import random_obs
 
@@ -43,46 +44,6 @@ def config(preset: str, **changes) -> LearnerConfig:
 
 
 # -- a scripted training stream and the learner's core ------------------------------------
-def frame_stream(seed: int, subtask_steps: tuple[int, ...] = (24, 24)) -> list[Frame]:
-    """Frames as the simulator publishes them (open loop: they do not depend on the actions):
-    each sub-task starts with a first frame, episodes end by losing the line (then a reset
-    frame), the sub-task's last frame is ``subtask_end`` and truncated."""
-    rng = np.random.default_rng(seed)
-    frames: list[Frame] = []
-    seq = step = episode = 0
-
-    def frame(sub: int, ep_step: int, reward: float, **flags: bool) -> Frame:
-        nonlocal seq
-        f = Frame(
-            env="train", seq=seq, step=step, subtask=sub, episode=episode, episode_step=ep_step,
-            image=rng.integers(0, 256, size=(5, 100, 3), dtype=np.uint8), reward=reward,
-            terminated=flags.get("terminated", False), truncated=flags.get("truncated", False),
-            first=flags.get("first", False), subtask_end=flags.get("subtask_end", False),
-            deviation=float(rng.uniform(0, 100)), pose=(0.0, 0.0, 0.0), progress=0.0,
-            sim_time=0.2 * step,
-        )  # fmt: skip
-        seq += 1
-        return f
-
-    for sub, n in enumerate(subtask_steps):
-        frames.append(frame(sub, 0, 0.0, first=True))
-        ep_step = 0
-        for k in range(n):
-            step += 1
-            ep_step += 1
-            reward = float(rng.uniform(-1.0, 0.5))
-            last = k == n - 1
-            lost = bool(rng.random() < 0.1)
-            frames.append(frame(sub, ep_step, reward, terminated=lost, truncated=last and not lost,
-                                subtask_end=last))  # fmt: skip
-            if lost or last:
-                episode += 1
-                ep_step = 0
-                if not last:
-                    frames.append(frame(sub, 0, 0.0, first=True))
-    return frames
-
-
 def final(f: Frame) -> bool:
     return f.terminated or f.truncated
 
