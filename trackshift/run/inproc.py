@@ -6,6 +6,10 @@ direct calls (the simulator's control requests, the learner's snapshots). The co
 ones the Zenoh nodes drive, so for the same seed and config the run learns and evaluates
 exactly what the lockstep run over Zenoh does (``results.json`` equal but for its timing). Only
 lockstep: the realtime clock needs the wall clock between services.
+
+With ``evaluate=False`` the run is the simulator's and the learner's cores alone: training to
+the schedule's end, no evaluator (no ``results.json``, no recording), for benchmarks and tools
+that only train.
 """
 
 from __future__ import annotations
@@ -44,6 +48,10 @@ MAX_REFUSALS = 5
 process nothing is late or lost, so a refusal repeats."""
 PROGRESS_PERIOD_S = 1.0
 
+Watch = Callable[[Message], None]
+"""Sees every message before the cores do; it must not change it (benchmarks time and tally
+the stream with one)."""
+
 
 class InProcessError(RuntimeError):
     """The run cannot go on: nothing is left to do and the evaluation is not complete."""
@@ -73,6 +81,8 @@ class InProcessRun:
     :param checkpoint_every: training steps between the cores' checkpoints.
     :param log: the parent of the three services' loggers.
     :param clock: wall time for timing and the learner's periodic stats.
+    :param evaluate: run the evaluator too; False: train only, ending with the schedule.
+    :param watch: called with each message before it is routed (see :data:`Watch`).
     """
 
     def __init__(
@@ -82,11 +92,15 @@ class InProcessRun:
         checkpoint_every: int,
         log: logging.Logger,
         clock: Callable[[], float] = time.perf_counter,
+        *,
+        evaluate: bool = True,
+        watch: Watch | None = None,
     ) -> None:
         if exp.sim.realtime:
             raise ValueError("the in-process runner is lockstep only (realtime = false)")
         self.keys = Keys(exp.run_id)
         self.clock = clock
+        self.watch = watch
         self.queue: deque[Message] = deque()
         peers = _Peers(self)
         emit = self.queue.append
@@ -99,44 +113,48 @@ class InProcessRun:
             self.keys, exp.learner, run_dir, log.getChild("learner"), emit, peers,
             checkpoint_every,
         )  # fmt: skip
-        self.evaluator = EvaluatorCore(
-            self.keys, exp.evaluator, run_dir, log.getChild("evaluator"), emit, peers,
-            clock=clock, checkpoint_every=checkpoint_every,
-        )  # fmt: skip
+        self.evaluator: EvaluatorCore | None = None
+        """None in a train-only run."""
+        if evaluate:
+            self.evaluator = EvaluatorCore(
+                self.keys, exp.evaluator, run_dir, log.getChild("evaluator"), emit, peers,
+                clock=clock, checkpoint_every=checkpoint_every,
+            )  # fmt: skip
         self.train_index = {env.env_id: i for i, env in enumerate(self.learner.envs)}
         self.results_path = ""
+        self._t_stats = self._t_progress = 0.0
+        self._steps_at_stats = 0
 
     def run(self, progress: Callable[[InProcessRun], None] | None = None) -> str:
-        """Train and evaluate to the end; the path of ``results.json`` ("" without a run dir).
+        """Train and evaluate to the end; the path of ``results.json`` ("" without a run dir,
+        or train only).
 
+        :param progress: called about every :data:`PROGRESS_PERIOD_S` seconds.
         :raises DivergenceError: the learner's loss was not finite (its last checkpoint kept).
         :raises StateFileError: a checkpoint to resume from cannot be read.
         :raises InProcessError: the cores stopped short of the end.
         """
         sim, learner, evaluator = self.simulator, self.learner, self.evaluator
         sim.prepare()
-        evaluator.start()
+        if evaluator is not None:
+            evaluator.start()
         learner.start()
         # Presence as the liveliness tokens would tell it: the schedule starts once both are up.
-        learner.on_alive("evaluator", True)
+        if evaluator is not None:
+            learner.on_alive("evaluator", True)
         sim.on_alive("learner", True)
-        sim.on_alive("evaluator", True)
-        t_stats = t_progress = self.clock()
-        steps_at_stats = refusals = 0
+        if evaluator is not None:
+            sim.on_alive("evaluator", True)
+        self._t_stats = self._t_progress = self.clock()
+        self._steps_at_stats = refusals = 0
         try:
             while True:
-                while self.queue:
-                    self._route(self.queue.popleft())
-                    if evaluator.job is None:
-                        evaluator.start_next()
-                    now = self.clock()
-                    if now - t_stats >= STATS_PERIOD_S:
-                        rate = (learner.step - steps_at_stats) / (now - t_stats)
-                        self.queue.append(learner.stats(rate))
-                        t_stats, steps_at_stats = now, learner.step
-                    if progress is not None and now - t_progress >= PROGRESS_PERIOD_S:
-                        progress(self)
-                        t_progress = now
+                self._drain(progress)
+                if evaluator is None:
+                    if self._schedule_done():
+                        return self.results_path
+                    raise InProcessError("nothing left to do and the schedule is not done (a "
+                                         "core refused its input: see the log)")  # fmt: skip
                 if evaluator.finished:
                     self.results_path = evaluator.finish()
                     while self.queue:  # the RunDone: the learner and simulator end too
@@ -157,26 +175,59 @@ class InProcessRun:
         finally:
             learner.close(diverged=learner.mid_step)
             sim.write_stats()
-            evaluator.close()
+            if evaluator is not None:
+                evaluator.close()
+
+    def _drain(self, progress: Callable[[InProcessRun], None] | None) -> None:
+        """Route the queued messages (and what they cause) until none is left; between them,
+        start the next evaluation when none runs, emit the learner's stats and report progress."""
+        learner, evaluator = self.learner, self.evaluator
+        while self.queue:
+            self._route(self.queue.popleft())
+            if evaluator is not None and evaluator.job is None:
+                evaluator.start_next()
+            now = self.clock()
+            if evaluator is not None and now - self._t_stats >= STATS_PERIOD_S:
+                # Only the evaluator subscribes to them (its recording).
+                rate = (learner.step - self._steps_at_stats) / (now - self._t_stats)
+                self.queue.append(learner.stats(rate))
+                self._t_stats, self._steps_at_stats = now, learner.step
+            if progress is not None and now - self._t_progress >= PROGRESS_PERIOD_S:
+                progress(self)
+                self._t_progress = now
+
+    def _schedule_done(self) -> bool:
+        """Every training env has run its schedule and the learner has learned from it all."""
+        sim = self.simulator
+        runners = [sim.envs.get(env) for env in sim.own_train_ids()]
+        return all(r is not None and r.done for r in runners) and not self.learner.mid_step
 
     def _route(self, msg: Message) -> None:
-        """Hand a message to the cores subscribed to its key."""
+        """Hand a message to the cores subscribed to its key (train only: what only the
+        evaluator subscribes to is dropped)."""
+        if self.watch is not None:
+            self.watch(msg)
+        evaluator = self.evaluator
         if isinstance(msg, Frame):
             index = self.train_index.get(msg.env)
             if index is not None:
                 self.learner.on_frame(index, msg)
-                self.evaluator.on_frame(msg.env, msg)
-            elif is_eval_env_id(msg.env):
-                self.evaluator.on_frame(msg.env, msg)
+                if evaluator is not None:
+                    evaluator.on_frame(msg.env, msg)
+            elif evaluator is not None and is_eval_env_id(msg.env):
+                evaluator.on_frame(msg.env, msg)
         elif isinstance(msg, Command):
             self.simulator.on_command(msg.env, msg)
         elif isinstance(msg, SubtaskEvent):
-            if msg.env == TRAIN_ENV:  # the evaluator follows the first training env's schedule
-                self.evaluator.on_subtask_event(msg)
+            # The evaluator follows the first training env's schedule.
+            if evaluator is not None and msg.env == TRAIN_ENV:
+                evaluator.on_subtask_event(msg)
         elif isinstance(msg, PolicyAnnounce):
-            self.evaluator.on_announce(msg)
+            if evaluator is not None:
+                evaluator.on_announce(msg)
         elif isinstance(msg, LearnerStats):
-            self.evaluator.on_stats(msg)
+            if evaluator is not None:
+                evaluator.on_stats(msg)
         elif isinstance(msg, RunDone):
             self.learner.on_done(msg)
             self.simulator.on_done(msg)
@@ -208,7 +259,7 @@ def run_in_process(
 
     def progress(run: InProcessRun) -> None:
         sub = max(run.learner.subtask, 0) + 1
-        done = len(run.evaluator.plan.done)
+        done = 0 if run.evaluator is None else len(run.evaluator.plan.done)
         say(f"step {run.learner.step}/{total}, sub-task {sub}/{count}, {done} evaluations done")
 
     try:
