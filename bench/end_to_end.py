@@ -1,10 +1,10 @@
 """End-to-end lockstep steps/s of each preset over Zenoh, beside the same loop in one process.
 
 For every preset: ``trackshift up`` (three processes, matrix off, no learning curve) and its
-results.json timing, the services' peak memory, then :mod:`bench.in_process` with the same
-preset, seed and steps; ``ratio`` = end-to-end / in-process (both including the one-off floor
-renders that the simulator node pays inside its timed loop; ``ratio_steady`` against the
-in-process loop without them).
+results.json timing, the services' peak memory, then :mod:`bench.in_process` (the same three
+cores wired in one process, ``up --transport inproc``'s runner) on the same experiment: preset,
+seed, steps and evaluations; ``ratio`` = end-to-end / in-process, both the results.json timing
+figure (first training frame to the schedule's end; the floors are rendered before it in both).
 
     .venv/bin/python bench/end_to_end.py --presets qtable dqn-er --train-steps 2000
 
@@ -49,13 +49,14 @@ def one(
     out: dict[str, Any] = {"preset": preset, "learner": learner, "load_before": load()}
     e2e = run_up(UpSpec(preset, train_steps, eval_steps, seed, learner=learner))
     out["end_to_end"] = e2e
-    # A fresh process each time: the floors are cached per process, and a later preset would
-    # otherwise skip the renders the simulator node pays.
+    # A fresh process each time, as `up` starts fresh services: nothing an earlier preset
+    # left in this one (cached floors, torch's state, memory) counts for the next.
     argv = [sys.executable, in_process.__file__, "--preset", preset, "--seed", str(seed)]
+    argv += ["--train-steps", str(train_steps), "--eval-steps", str(eval_steps)]
     for name, value in learner.items():
         argv += ["--set", f"{name}={_toml(value)}"]
     proc = subprocess.run(
-        [*argv, "--train-steps", str(train_steps)],
+        argv,
         capture_output=True,
         text=True,
         check=False,
@@ -66,9 +67,8 @@ def one(
     ip = json.loads(proc.stdout)
     out["in_process"] = ip
     rate = e2e.get("timing", {}).get("train_steps_per_s")
-    if rate:
-        out["ratio"] = round(rate / ip["steps_per_s_with_render"], 3)
-        out["ratio_steady"] = round(rate / ip["steps_per_s"], 3)
+    if rate and ip.get("results_steps_per_s"):
+        out["ratio"] = round(rate / ip["results_steps_per_s"], 3)
     out["load_after"] = load()
     return out
 

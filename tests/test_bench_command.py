@@ -46,3 +46,17 @@ def test_the_scaling_target_is_the_ratio_of_n_4_to_n_1_and_a_failed_run_is_a_fai
     (row,) = [r for r in bench.targets(_doc()) if "N = 4" in r["target"]]
     assert row["met"] is None  # not measured
     assert bench.failed_pieces(_doc(scaling={"runs": runs, "errors": [4]})) == ["scaling"]
+
+
+def test_the_in_process_targets_read_the_in_process_piece_and_sb3():
+    e2e = {
+        "presets": {
+            "qtable": {"in_process": {"steps_per_s": 9000.0}, "ratio": 0.5},
+            "dqn-er": {"in_process": {"steps_per_s": 150.0}},
+        }
+    }
+    rows = {r["target"]: r for r in bench.targets(_doc(end_to_end=e2e, sb3={"steps_per_s": 200.0}))}
+    assert rows["qtable in process >= 8,000 steps/s"]["met"] is True
+    assert rows["qtable end to end / in process >= 0.6"]["measured"] == 0.5
+    sb3 = rows["dqn-er in process / SB3 DQN in process >= 1.0"]
+    assert sb3["met"] is False and sb3["measured"].startswith("0.75")

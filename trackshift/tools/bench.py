@@ -1,8 +1,8 @@
-"""``trackshift bench``: the benchmark suite (issue 7), one table of targets and one JSON document.
+"""``trackshift bench``: the benchmark suite, one table of targets and one JSON document.
 
 Each piece is a script in ``bench/`` that prints one JSON object; this command runs them one after
 another as separate processes (so one piece's threads, memory or crash do not disturb the next),
-collects their output, checks each target of issue 7 and prints a table. ``--quick`` uses tiny
+collects their output, checks each performance target and prints a table. ``--quick`` uses tiny
 budgets (about a minute; what CI may run as a smoke test: figures are printed, never asserted).
 Figures on a shared machine move with its load: each piece records the load average next to it,
 and the comparisons are ratios of figures measured in the same run.
@@ -120,7 +120,7 @@ def _row(target: str, measured: Any, met: bool | None, command: str, note: str =
 
 
 def targets(doc: dict[str, Any]) -> list[dict[str, Any]]:
-    """Each target of issue 7 against the figures in ``doc`` (``met`` None: not measured)."""
+    """Each performance target against the figures in ``doc`` (``met`` None: not measured)."""
     rows: list[dict[str, Any]] = []
     sim = doc.get("simulator", {})
     per_track = {t: _get(sim, "default", t) for t in ("straight", "zero", "slalom")}
@@ -149,11 +149,14 @@ def targets(doc: dict[str, Any]) -> list[dict[str, Any]]:
     def rate(p: str) -> float | None:
         return _get(e2e, p, "end_to_end", "timing", "train_steps_per_s")
 
+    def in_process_rate(p: str) -> float | None:
+        r = _get(e2e, p, "in_process", "steps_per_s")
+        return None if r is None else float(r)
+
     for preset, floor_rate, floor_ratio in (("qtable", 3000, 0.6), ("dqn-er", 350, 0.85)):
         if preset not in e2e:
             continue
         r, ratio = rate(preset), _get(e2e, preset, "ratio")
-        rs = _get(e2e, preset, "ratio_steady")
         rows.append(
             _row(
                 f"{preset} end to end >= {floor_rate} steps/s",
@@ -165,9 +168,21 @@ def targets(doc: dict[str, Any]) -> list[dict[str, Any]]:
         rows.append(
             _row(
                 f"{preset} end to end / in process >= {floor_ratio}",
-                None if ratio is None else f"{ratio} (steady, no floor render: {rs})",
+                ratio,
                 None if ratio is None else ratio >= floor_ratio,
                 cmd,
+                "both results.json's training rate, the same experiment",
+            )
+        )
+    ip_qtable = in_process_rate("qtable")
+    if "qtable" in e2e:
+        rows.append(
+            _row(
+                "qtable in process >= 8,000 steps/s",
+                None if ip_qtable is None else round(ip_qtable, 1),
+                None if ip_qtable is None else ip_qtable >= 8000,
+                cmd,
+                "first training frame to the schedule's end, evaluations included; one core",
             )
         )
     for preset in CL_PRESETS:
@@ -225,7 +240,19 @@ def targets(doc: dict[str, Any]) -> list[dict[str, Any]]:
             )
         )
     sb3 = doc.get("sb3", {})
-    dqn_rate = rate("dqn-er")
+    dqn_rate, ip_dqn = rate("dqn-er"), in_process_rate("dqn-er")
+    if sb3.get("steps_per_s") and ip_dqn:
+        ratio = ip_dqn / sb3["steps_per_s"]
+        doc["sb3_ratio_in_process"] = round(ratio, 3)
+        rows.append(
+            _row(
+                "dqn-er in process / SB3 DQN in process >= 1.0",
+                f"{ratio:.2f} ({ip_dqn:.0f} vs {sb3['steps_per_s']:.0f} steps/s)",
+                ratio >= 1.0,
+                sb3.get("command", ""),
+                "same network and batch; the in-process run evaluates too",
+            )
+        )
     if sb3.get("steps_per_s") and dqn_rate:
         ratio = dqn_rate / sb3["steps_per_s"]
         doc["sb3_ratio"] = round(ratio, 3)
@@ -281,7 +308,7 @@ def format_table(doc: dict[str, Any]) -> str:
     if e2e:
         lines.append("")
         lines.append(
-            f"{'preset':<14}{'e2e st/s':>10}{'in-proc':>10}{'steady':>10}{'ratio':>8}"
+            f"{'preset':<14}{'e2e st/s':>10}{'in-proc':>10}{'ratio':>8}"
             f"{'eval st/s':>11}{'RSS sim/learn/eval MiB':>26}"
         )
         for p, d in e2e.items():
@@ -298,7 +325,7 @@ def format_table(doc: dict[str, Any]) -> str:
 
             lines.append(
                 f"{p:<14}{num(t.get('train_steps_per_s')):>10}"
-                f"{num(ip.get('steps_per_s_with_render')):>10}{num(ip.get('steps_per_s')):>10}"
+                f"{num(ip.get('steps_per_s')):>10}"
                 f"{d.get('ratio', '?')!s:>8}{num(t.get('eval_steps_per_s')):>11}{rss_s:>26}"
             )
     errors = failed_pieces(doc)
