@@ -1,13 +1,15 @@
 """Benchmark (not a test): is the world learnable, and how hard is it? Prints one JSON object.
 
-For each track and world: train the 33-state Q-table (preset ``qtable``, docs/METHODS.md) in process
-for ``--steps`` (one sub-task: epsilon starts at 1 and decays), freeze it, and run the greedy policy
-for ``--eval-steps`` on a fresh simulation; then run three hand controllers on the same evaluation
-simulation (same seed): slow bang-bang, slow proportional over the 9 actions (the controller of the
-simulator tests) and a proportional-derivative one. Reported: reward per step, its fraction of the
-maximum 0.5, line losses (terminations), truncations (an open track's end reached) and episodes. The
-reference build's figures (docs/WORLD.md; default world, r = 1 m, 50,000 steps): the Q-table trains
-at 0.16-0.23 reward per step and loses the line 600-1,100 times; hand controllers hold every track,
+For each track and world: train the 33-state Q-table (preset ``qtable``, docs/METHODS.md) in
+process for ``--steps`` (a run of one sub-task through ``InProcessRun``, the runner of
+``trackshift up --transport inproc``: epsilon starts at 1 and decays), and let its evaluator run
+the frozen greedy policy for ``--eval-steps`` on its own fresh env; then run three hand
+controllers on the same evaluation world (the seed the evaluator's env has): slow bang-bang, slow
+proportional over the 9 actions (the controller of the simulator tests) and a
+proportional-derivative one. Reported: reward per step, its fraction of the maximum 0.5, line
+losses (terminations), truncations (an open track's end reached) and episodes. The reference
+build's figures (docs/WORLD.md; default world, r = 1 m, 50,000 steps): the Q-table trains at
+0.16-0.23 reward per step and loses the line 600-1,100 times; hand controllers hold every track,
 PD about 0.45 (89%); in the ideal world the Q-table reaches about 0.47 (94%).
 
     .venv/bin/python bench/learnability.py                 # 50,000 training steps
@@ -27,60 +29,57 @@ import json
 import os
 import sys
 import time
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from services.learner.agents import Agent, make_agent
-from services.learner.presets import get_preset
-from services.policy.greedy import GreedyPolicy
-from services.policy.observation import Observation
+from bench.in_process import run_experiment
+from protocol.keys import TRAIN_ENV, is_eval_env_id
+from protocol.messages import Frame, Message
+from services.evaluator.plan import Cell, eval_seed
 from services.simulator.controllers import CONTROLLERS, Controller
+from services.simulator.runner import phase_seed
 from services.simulator.sim import Simulation, StepResult
 from services.simulator.world import WorldConfig, apply_overrides, named_world
 
 MAX_REWARD = 0.5
 """The reward's maximum (d = 50), for the fraction-of-maximum figures."""
 
-EVAL_SEED_OFFSET = 10_000
-"""The evaluation simulation's seed is the run's seed plus this: fresh episodes, not training's."""
-
 DEFAULT_WORLD = named_world("default")
-BENCH_WORLDS: dict[str, Callable[[], WorldConfig]] = {
-    "default": lambda: named_world("default"),
-    "ideal": lambda: named_world("ideal"),
-    "latency_only": lambda: apply_overrides(
-        named_world("ideal"), {"latency_steps": DEFAULT_WORLD.latency_steps}
-    ),
-    "lag_only": lambda: apply_overrides(
-        named_world("ideal"), {"motor_time_constant": DEFAULT_WORLD.motor_time_constant}
-    ),
-    "no_latency": lambda: apply_overrides(named_world("default"), {"latency_steps": 0}),
-    "no_lag": lambda: apply_overrides(named_world("default"), {"motor_time_constant": 0.0}),
+BENCH_WORLDS: dict[str, tuple[str, dict[str, Any]]] = {
+    "default": ("default", {}),
+    "ideal": ("ideal", {}),
+    "latency_only": ("ideal", {"latency_steps": DEFAULT_WORLD.latency_steps}),
+    "lag_only": ("ideal", {"motor_time_constant": DEFAULT_WORLD.motor_time_constant}),
+    "no_latency": ("default", {"latency_steps": 0}),
+    "no_lag": ("default", {"motor_time_constant": 0.0}),
 }
-"""World name -> builder. Bench-only: ``latency_only`` / ``lag_only`` put one of the default's two
-knobs on the ideal world; ``no_latency`` / ``no_lag`` take one off the default (noise and bias
-stay), the two readings of "latency alone or lag alone"."""
+"""World name -> (the simulator's named world, ``[world]`` overrides). Bench-only:
+``latency_only`` / ``lag_only`` put one of the default's two knobs on the ideal world;
+``no_latency`` / ``no_lag`` take one off the default (noise and bias stay), the two readings of
+"latency alone or lag alone"."""
+
+
+def bench_world(name: str) -> WorldConfig:
+    """The world ``name`` of :data:`BENCH_WORLDS` as the simulator builds it."""
+    base, overrides = BENCH_WORLDS[name]
+    return apply_overrides(named_world(base), overrides)
 
 
 # -- running --------------------------------------------------------------------------------
 
 
-def _obs(result: StepResult) -> Observation:
-    return Observation(result.image, result.deviation)
-
-
 class Tally:
     """Rewards, line losses, truncations and episodes over a run of steps."""
 
-    def __init__(self) -> None:
+    def __init__(self, episodes: int = 0) -> None:
+        """:param episodes: episodes already begun."""
         self.steps = 0
         self.total = 0.0
         self.lost = 0
         self.truncated = 0
-        self.episodes = 1  # the run starts in an episode
+        self.episodes = episodes
 
     def add(self, result: StepResult) -> bool:
         """Count a step; True when the episode ended (the caller resets)."""
@@ -90,6 +89,17 @@ class Tally:
         self.lost += int(result.terminated)
         self.truncated += int(result.truncated)
         return ended
+
+    def add_frame(self, frame: Frame) -> None:
+        """Count a frame: a first frame opens an episode, any other is a step. A sub-task's
+        last frame is marked truncated by the schedule, not by the track: not counted so."""
+        if frame.first:
+            self.episodes += 1
+            return
+        self.steps += 1
+        self.total += frame.reward
+        self.lost += int(frame.terminated)
+        self.truncated += int(frame.truncated and not frame.subtask_end)
 
     def report(self) -> dict[str, float | int]:
         """Reward per step (and its fraction of the maximum), line losses, truncations, episodes."""
@@ -104,47 +114,36 @@ class Tally:
         }
 
 
-def train(agent: Agent, sim: Simulation, steps: int, tail: int) -> dict[str, Any]:
-    """``steps`` epsilon-greedy training steps with learning.
+class RunTally:
+    """The training stream (whole, and its last ``tail`` steps) and the evaluation envs' frames
+    of an in-process run, as they pass (an ``InProcessRun`` watch).
 
-    :param tail: also report the last ``tail`` steps alone (exploration has decayed by then).
+    :param steps: the run's training steps.
+    :param tail: the last steps counted apart (exploration has decayed by then).
     """
-    whole, last = Tally(), Tally()
-    agent.reset(_obs(sim.reset()))
-    for index in range(steps):
-        action = agent.act()
-        result = sim.step(action)
-        agent.step(action, result.reward, _obs(result), result.terminated, result.truncated)
-        in_tail = index >= steps - tail
-        if in_tail:
-            last.add(result)
-        if whole.add(result):
-            whole.episodes += 1
-            last.episodes += int(in_tail)
-            agent.reset(_obs(sim.reset()))
-    out: dict[str, Any] = dict(whole.report())
-    out[f"last_{tail}"] = last.report()
-    out["final_epsilon"] = round(agent.epsilon, 4)
-    return out
 
+    def __init__(self, steps: int, tail: int) -> None:
+        self.tail_from = steps - tail
+        """Training frames with a larger step are the tail's."""
+        self.whole = Tally()
+        self.last = Tally(episodes=1)  # the episode running when the tail starts
+        self.greedy = Tally()
 
-def evaluate_policy(policy: GreedyPolicy, sim: Simulation, steps: int) -> dict[str, Any]:
-    """The frozen greedy policy (epsilon 0, no learning) for ``steps`` steps."""
-    tally = Tally()
-    result = sim.reset()
-    policy.reset(_obs(result))
-    for _ in range(steps):
-        result = sim.step(policy.act(_obs(result)))
-        if tally.add(result):
-            tally.episodes += 1
-            result = sim.reset()
-            policy.reset(_obs(result))
-    return tally.report()
+    def __call__(self, msg: Message) -> None:
+        """Look at one message (called for each)."""
+        if not isinstance(msg, Frame):
+            return
+        if msg.env == TRAIN_ENV:
+            self.whole.add_frame(msg)
+            if msg.step > self.tail_from:
+                self.last.add_frame(msg)
+        elif is_eval_env_id(msg.env):
+            self.greedy.add_frame(msg)
 
 
 def evaluate_controller(controller: Controller, sim: Simulation, steps: int) -> dict[str, Any]:
     """A hand controller for ``steps`` steps."""
-    tally = Tally()
+    tally = Tally(episodes=1)  # the run starts in an episode
     result = sim.reset()
     controller.reset()
     for _ in range(steps):
@@ -158,28 +157,45 @@ def evaluate_controller(controller: Controller, sim: Simulation, steps: int) -> 
     return tally.report()
 
 
+def experiment(track: str, world_name: str, seed: int, args: argparse.Namespace) -> dict[str, Any]:
+    """The experiment of one case: the Q-table on one sub-task, its last policy evaluated."""
+    base, overrides = BENCH_WORLDS[world_name]
+    return {
+        "experiment": {
+            "preset": "qtable",
+            "seed": seed,
+            "world": base,
+            "schedule": [{"track": track, "steps": args.steps}],
+            "eval_steps": args.eval_steps,
+        },
+        "world": dict(overrides),
+        "evaluator": {"matrix": False, "curve_steps": 0, "record": False},
+    }
+
+
 def run_case(track: str, world_name: str, seed: int, args: argparse.Namespace) -> dict[str, Any]:
     """Q-table training + greedy evaluation + hand controllers on one track, world and seed."""
-    world = BENCH_WORLDS[world_name]()
     start = time.perf_counter()
-    agent = make_agent(get_preset("qtable"), seed=seed)
-    agent.on_subtask_start(0)
-    trained = train(agent, Simulation(track, world, seed=seed), args.steps, args.tail)
-    snap = agent.snapshot()
-    policy = GreedyPolicy.from_snapshot(snap.kind, snap.metadata, snap.weights, seed=seed)
-    eval_seed = seed + EVAL_SEED_OFFSET
-    greedy = evaluate_policy(policy, Simulation(track, world, seed=eval_seed), args.eval_steps)
+    tally = RunTally(args.steps, args.tail)
+    run, results = run_experiment(experiment(track, world_name, seed, args), watch=tally)
+    assert results is not None  # evaluated
+    trained: dict[str, Any] = dict(tally.whole.report())
+    trained[f"last_{args.tail}"] = tally.last.report()
+    trained["final_epsilon"] = round(float(run.learner.agent.epsilon), 4)
+    # The controllers on the evaluator's world: its env's seed for the one sub-task's setting.
+    cell = Cell(row=1, version=1, column=0, steps=args.eval_steps)
+    world_seed = phase_seed(eval_seed(seed, cell), "eval", 0)
     controllers = {}
     for make in CONTROLLERS:
         controller = make()
-        sim = Simulation(track, world, seed=eval_seed)
+        sim = Simulation(track, bench_world(world_name), seed=world_seed)
         controllers[controller.name] = evaluate_controller(controller, sim, args.eval_steps)
     return {
         "track": track,
         "world": world_name,
         "seed": seed,
         "qtable_train": trained,
-        "qtable_greedy": greedy,
+        "qtable_greedy": tally.greedy.report(),
         "controllers": controllers,
         "seconds": round(time.perf_counter() - start, 1),
     }
