@@ -28,6 +28,7 @@ import sys
 import tempfile
 import time
 import tomllib
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -95,13 +96,19 @@ def document(
 
 
 def run_experiment(
-    doc: dict[str, Any], *, evaluate: bool = True, watch: Watch | None = None
+    doc: dict[str, Any],
+    *,
+    evaluate: bool = True,
+    watch: Watch | None = None,
+    before: Callable[[InProcessRun], None] | None = None,
 ) -> tuple[InProcessRun, dict[str, Any] | None]:
     """Run ``doc`` to its end in this process, in a temporary run directory (removed after).
 
     :param doc: an experiment document (as a config file holds it).
     :param evaluate: with the evaluator; False: train only.
     :param watch: sees every message of the run (see :data:`trackshift.run.inproc.Watch`).
+    :param before: called with the run once its cores are made, before it starts (to
+        instrument them).
     :returns: the finished run (its cores) and its ``results.json`` (None when train only).
     :raises ConfigError: the document is refused.
     :raises InProcessError: the run stopped short of its end (the log says why).
@@ -111,6 +118,8 @@ def run_experiment(
     try:
         every = checkpoint_every(exp.document)
         run = InProcessRun(exp, run_dir, every, LOG, evaluate=evaluate, watch=watch)
+        if before is not None:
+            before(run)
         path = run.run()
         results = json.loads(Path(path).read_text()) if path else None
     finally:
