@@ -1,4 +1,4 @@
-"""Steps/s of a learner acting in N training envs at once (issue 7 item 3), end to end.
+"""Steps/s of a learner acting in N training envs at once, end to end.
 
 For each N: ``trackshift up`` with ``[experiment] train_envs = N`` (the paper schedule, every
 sub-task's steps split over the envs, so every N learns from the same number of environment
