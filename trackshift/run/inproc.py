@@ -54,7 +54,8 @@ the stream with one)."""
 
 
 class InProcessError(RuntimeError):
-    """The run cannot go on: nothing is left to do and the evaluation is not complete."""
+    """The run cannot go on: nothing is left to do and the run is not complete (its evaluation,
+    or train only its schedule)."""
 
 
 class _Peers:
