@@ -148,6 +148,8 @@ class InProcessRun:
             sim.on_alive("evaluator", True)
         self._t_stats = self._t_progress = self.clock()
         self._steps_at_stats = refusals = 0
+        if evaluator is not None:  # a resumed run may have evaluations waiting
+            evaluator.start_next()
         try:
             while True:
                 self._drain(progress)
@@ -184,8 +186,15 @@ class InProcessRun:
         start the next evaluation when none runs, emit the learner's stats and report progress."""
         learner, evaluator = self.learner, self.evaluator
         while self.queue:
-            self._route(self.queue.popleft())
-            if evaluator is not None and evaluator.job is None:
+            msg = self.queue.popleft()
+            busy = evaluator is not None and evaluator.job is not None
+            self._route(msg)
+            # A new evaluation can only come with a policy or a setting, or once one ends.
+            if (
+                evaluator is not None
+                and evaluator.job is None
+                and (busy or isinstance(msg, (PolicyAnnounce, SubtaskEvent)))
+            ):
                 evaluator.start_next()
             now = self.clock()
             if evaluator is not None and now - self._t_stats >= STATS_PERIOD_S:

@@ -100,7 +100,9 @@ def run_piece(script: str, args: Sequence[str], timeout_s: float = 7200) -> dict
     try:
         data = json.loads(proc.stdout)
     except ValueError:
-        return {"error": f"{script}: no JSON on stdout", "stdout": proc.stdout[-2000:]}
+        data = None
+    if not isinstance(data, dict):
+        return {"error": f"{script}: no JSON object on stdout", "stdout": proc.stdout[-2000:]}
     data["piece_wall_s"] = took
     data["command"] = " ".join([".venv/bin/python", f"bench/{script}", *args])
     return data
@@ -115,7 +117,9 @@ def _get(data: Any, *path: str | int) -> Any:
     return data
 
 
-def _row(target: str, measured: Any, met: bool | None, command: str, note: str = "") -> dict:
+def _row(
+    target: str, measured: Any, met: bool | None, command: str, note: str = ""
+) -> dict[str, Any]:
     return {"target": target, "measured": measured, "met": met, "command": command, "note": note}
 
 
@@ -147,7 +151,8 @@ def targets(doc: dict[str, Any]) -> list[dict[str, Any]]:
     cmd = _get(doc, "end_to_end", "command") or ""
 
     def rate(p: str) -> float | None:
-        return _get(e2e, p, "end_to_end", "timing", "train_steps_per_s")
+        value = _get(e2e, p, "end_to_end", "timing", "train_steps_per_s")
+        return float(value) if isinstance(value, (int, float)) else None
 
     def in_process_rate(p: str) -> float | None:
         r = _get(e2e, p, "in_process", "steps_per_s")
