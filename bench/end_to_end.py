@@ -30,8 +30,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from bench import in_process
 from bench.machine import load
 from bench.up_run import UpSpec, run_up
+from services.learner.presets import PRESETS as LEARNER_PRESETS
 
-PRESETS = ("qtable", "qtable-speedy", "dqn-er", "ddqn-er", "dqn-gem", "dqn-agem", "dqn-nsr")
+PRESETS = tuple(LEARNER_PRESETS)
 
 
 def one(

@@ -26,10 +26,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from services.learner.presets import PRESETS as LEARNER_PRESETS
+
 BENCH_DIR = Path(__file__).resolve().parents[2] / "bench"
-PRESETS = ("qtable", "qtable-speedy", "dqn-er", "ddqn-er", "dqn-gem", "dqn-agem", "dqn-nsr")
-CL_PRESETS = ("dqn-gem", "dqn-agem", "dqn-nsr")
-QTABLE_PRESETS = ("qtable", "qtable-speedy")
+PRESETS = tuple(LEARNER_PRESETS)
+QTABLE_PRESETS = tuple(n for n, c in LEARNER_PRESETS.items() if c.algorithm == "qtable")
+CL_PRESETS = tuple(n for n, c in LEARNER_PRESETS.items() if c.method not in ("none", "er"))
+"""The continual-learning methods' presets (not plain replay)."""
 
 
 @dataclass(frozen=True)
