@@ -14,11 +14,6 @@ if TYPE_CHECKING:  # config.py validates against AGENTS, so it cannot be importe
     from services.learner.config import LearnerConfig
 
 
-class DivergenceError(RuntimeError):
-    """The loss became NaN or infinite; the caller should fall back to its last good checkpoint.
-    (Here, not beside the deep agent, so that catching it imports no torch.)"""
-
-
 class Agent(Protocol):
     """The contract of docs/ARCHITECTURE.md "The learner library"."""
 

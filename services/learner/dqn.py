@@ -31,9 +31,9 @@ import torch.nn.functional as F
 from torch import nn
 
 from protocol.actions import N_ACTIONS
-from services.learner.agents import DivergenceError
 from services.learner.config import LearnerConfig
 from services.learner.epsilon import make_schedule
+from services.learner.errors import DivergenceError
 from services.learner.replay import Batch, Transition, TransitionStore
 from services.learner.resume import check_resume
 from services.learner.rng import generator_state, set_generator_state

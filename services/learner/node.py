@@ -25,8 +25,8 @@ from services.common.config_file import CHECKPOINT_EVERY
 from services.common.ordering import digest_of
 from services.common.runtime import StopFlag, run_service
 from services.common.zenoh_peers import ZenohPeers
-from services.learner.agents import DivergenceError
 from services.learner.core import LearnerCore
+from services.learner.errors import DivergenceError
 from services.learner.settings import LearnerSettings, resolve
 
 STATS_PERIOD_S = 0.5

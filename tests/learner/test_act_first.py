@@ -19,10 +19,11 @@ from protocol.keys import Keys
 from protocol.messages import Command, Frame, Message
 from services.common import statefile
 from services.common.peers import NoPeers
-from services.learner.agents import DivergenceError, make_agent
+from services.learner.agents import make_agent
 from services.learner.config import ConfigError, LearnerConfig
 from services.learner.core import LearnerCore
 from services.learner.describe import describe
+from services.learner.errors import DivergenceError
 from services.learner.presets import get_preset
 from services.learner.settings import LearnerSettings
 from services.policy.observation import Observation

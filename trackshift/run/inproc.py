@@ -255,7 +255,7 @@ def run_in_process(
     """``trackshift up --transport inproc``: the run in this process, its log in ``log_file``;
     the exit code (0 done, 1 failed, 2 a state file refused, 130 interrupted)."""
     from services.common.statefile import StateFileError
-    from services.learner.agents import DivergenceError
+    from services.learner.errors import DivergenceError
 
     log_file.parent.mkdir(parents=True, exist_ok=True)
     handler = logging.FileHandler(log_file)
