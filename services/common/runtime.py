@@ -3,12 +3,9 @@
 from __future__ import annotations
 
 import argparse
-import json
 import logging
-import os
 import signal
 import sys
-import tempfile
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -21,6 +18,7 @@ from services.common.config_file import (
     load_document,
     merge,
 )
+from services.common.files import atomic_write_json
 from services.common.runlock import RunDirInUse, RunLock
 
 if TYPE_CHECKING:
@@ -137,31 +135,6 @@ def interrupt_once(_signum: int, _frame: object) -> None:
     for sig in STOP_SIGNALS:
         signal.signal(sig, ignore_stop_signals)
     raise KeyboardInterrupt
-
-
-def atomic_write_bytes(path: str | Path, data: bytes) -> None:
-    """Write a file so that a reader (or a restart after kill -9) sees the old or the new content.
-
-    A temporary file in the same directory, fsync, then ``os.replace``.
-    """
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, p)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
-def atomic_write_json(path: str | Path, obj: Any) -> None:
-    """:func:`atomic_write_bytes` of ``obj`` as indented JSON (NaN refused: JSON stays valid)."""
-    text = json.dumps(obj, indent=2, sort_keys=False, allow_nan=False) + "\n"
-    atomic_write_bytes(path, text.encode("utf-8"))
 
 
 def peak_rss_mib() -> float:

@@ -89,7 +89,7 @@ def dumps(kind: str, tree: Any) -> bytes:
 
 def save(path: Path, kind: str, tree: Any) -> None:
     """Write ``tree`` to ``path`` atomically (a reader sees the old file or the new one)."""
-    from services.common.runtime import atomic_write_bytes
+    from services.common.files import atomic_write_bytes
 
     atomic_write_bytes(path, dumps(kind, tree))
 

@@ -34,9 +34,10 @@ from protocol.messages import (
 )
 from services.common import statefile
 from services.common.config_file import CHECKPOINT_EVERY
+from services.common.files import atomic_write_bytes, atomic_write_json
 from services.common.ordering import InOrder
 from services.common.peers import Emit, Peers
-from services.common.runtime import atomic_write_bytes, atomic_write_json, write_service_stats
+from services.common.runtime import write_service_stats
 from services.evaluator.consistency import (
     check_announce,
     check_event,

@@ -47,9 +47,10 @@ from protocol.messages import (
 )
 from services.common import statefile
 from services.common.config_file import CHECKPOINT_EVERY
+from services.common.files import atomic_write_bytes
 from services.common.ordering import InOrder
 from services.common.peers import Emit, Peers
-from services.common.runtime import atomic_write_bytes, write_service_stats
+from services.common.runtime import write_service_stats
 from services.learner.agents import make_agent
 from services.learner.settings import LearnerSettings
 from services.policy.observation import Observation

@@ -22,7 +22,7 @@ from pathlib import Path
 
 from protocol.actions import N_ACTIONS
 from services.common import statefile
-from services.common.runtime import atomic_write_bytes
+from services.common.files import atomic_write_bytes
 from services.simulator.checkpoint import dump_runner, read_runner
 from services.simulator.runner import EnvRunner, Message
 

@@ -21,8 +21,9 @@ import pytest
 
 from protocol.keys import Keys
 from services.common import statefile
+from services.common.files import atomic_write_json
 from services.common.peers import NoPeers
-from services.common.runtime import atomic_write_json, run_service
+from services.common.runtime import run_service
 from services.common.statefile import StateFileError
 from services.evaluator.core import EvaluatorCore
 from services.evaluator.settings import resolve as evaluator_settings

@@ -40,8 +40,9 @@ from pathlib import Path
 from typing import Any
 
 from services.common.config_file import MAX_SEED, MAX_STEPS, ConfigError
+from services.common.files import atomic_write_json
 from services.common.runlock import RunDirInUse, RunLock
-from services.common.runtime import STOP_SIGNALS, atomic_write_json, interrupt_once
+from services.common.runtime import STOP_SIGNALS, interrupt_once
 from trackshift.run.rundir import RESULTS, check_clearable, clear_run_dir, in_use
 from trackshift.run.supervisor import Child
 from trackshift.run.up import TRANSPORTS

@@ -58,13 +58,9 @@ from services.common.config_file import (
     section,
     stall_timeout,
 )
+from services.common.files import atomic_write_json
 from services.common.runlock import RunDirInUse, RunLock
-from services.common.runtime import (
-    STOP_SIGNALS,
-    atomic_write_json,
-    ignore_stop_signals,
-    interrupt_once,
-)
+from services.common.runtime import STOP_SIGNALS, ignore_stop_signals, interrupt_once
 from services.common.statefile import StateFileError
 from trackshift.experiment import Experiment, resolve_experiment
 from trackshift.run.monitor import Monitor, Progress
