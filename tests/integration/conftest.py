@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 import subprocess
 import sys
@@ -14,7 +16,10 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 def run_cli(*args: str, timeout: float = 240) -> subprocess.CompletedProcess[str]:
-    """`trackshift ARGS` in a child process, output captured."""
+    """`trackshift ARGS` in a child process, output captured; `trackshift up --transport inproc`
+    in this process (:func:`up_here`)."""
+    if args[:1] == ("up",) and "inproc" in args and args[args.index("inproc") - 1] == "--transport":
+        return up_here(*args[1:])
     return subprocess.run(
         [sys.executable, "-m", "trackshift", *args],
         cwd=ROOT,
@@ -22,6 +27,19 @@ def run_cli(*args: str, timeout: float = 240) -> subprocess.CompletedProcess[str
         text=True,
         timeout=timeout,
     )
+
+
+def up_here(*argv: str) -> subprocess.CompletedProcess[str]:
+    """`trackshift up ARGV` called in this process, its output captured: for an in-process run,
+    which needs no process of its own, so that a worker starts Python, imports torch and renders
+    each track's floor once for all of its runs (an exception is the test's error)."""
+    from trackshift.run import up
+
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = up.main(list(argv))
+    return subprocess.CompletedProcess(["trackshift", "up", *argv], code, out.getvalue(),
+                                       err.getvalue())  # fmt: skip
 
 
 def load_results(run_dir: Path) -> dict[str, Any]:
@@ -41,7 +59,7 @@ def tiny_up(tmp_path: Path):
 
     def _run(*extra: str, name: str = "run", steps: int = 3000, evals: int = 500):
         run_dir = tmp_path / name
-        proc = run_cli(
+        proc = run_cli(  # in this process when ``extra`` asks for ``--transport inproc``
             "up", "--train-steps", str(steps), "--eval-steps", str(evals), "--run-dir",
             str(run_dir), "--quiet", *extra,
         )  # fmt: skip

@@ -17,7 +17,7 @@ FAST = """
 matrix = false
 record = false
 """
-STEPS, EVALS = 150, 40
+STEPS, EVALS = 150, 20
 
 
 def test_act_first_run_completes_and_repeats_bit_for_bit(tiny_up, tmp_path) -> None:

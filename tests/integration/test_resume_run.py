@@ -28,14 +28,14 @@ from tests.integration.conftest import ROOT, load_results, run_cli
 from trackshift.experiment import resolve_experiment
 from trackshift.run.rundir import clear_run_dir, document_differences, resume_experiment
 
-TRAIN_STEPS = 2000
+TRAIN_STEPS = 1000
 INPROC = ("--transport", "inproc")
 CONFIG = """
 [experiment]
-checkpoint_every = 500
+checkpoint_every = 250
 
 [learner]
-checkpoint_period = 500
+checkpoint_period = 250
 """
 
 

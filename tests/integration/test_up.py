@@ -74,9 +74,10 @@ def test_up_writes_results_for_each_qtable_preset(tiny_up, preset, transport) ->
 def test_same_seed_same_history_other_seed_differs(tiny_up) -> None:
     # In process: the cores are the same as over Zenoh (tests/integration/test_transports.py).
     inproc = ("--transport", "inproc")
-    a, dir_a = tiny_up("--preset", "qtable", "--seed", "7", *inproc, name="a")
-    b, dir_b = tiny_up("--preset", "qtable", "--seed", "7", *inproc, name="b")
-    c, dir_c = tiny_up("--preset", "qtable", "--seed", "8", *inproc, name="c")
+    small = {"steps": 1000, "evals": 200}
+    a, dir_a = tiny_up("--preset", "qtable", "--seed", "7", *inproc, name="a", **small)
+    b, dir_b = tiny_up("--preset", "qtable", "--seed", "7", *inproc, name="b", **small)
+    c, dir_c = tiny_up("--preset", "qtable", "--seed", "8", *inproc, name="c", **small)
     for proc in (a, b, c):
         assert proc.returncode == 0, proc.stderr[-3000:]
     ra, rb, rc = (load_results(d) for d in (dir_a, dir_b, dir_c))

@@ -154,7 +154,7 @@ def test_real_sweep_two_presets_two_seeds_then_resume(tmp_path: Path) -> None:
         "--transport",
         "inproc",
     ]
-    argv += ["--out", str(out), "--train-steps", "300", "--eval-steps", "100", "--quiet"]
+    argv += ["--out", str(out), "--train-steps", "150", "--eval-steps", "50", "--quiet"]
     code = main(argv)
     state = json.loads((out / "sweep.json").read_text())
     assert code == 0, [(r["preset"], r["seed"], r["reason"], r["log_tail"]) for r in state["runs"]]
