@@ -15,6 +15,8 @@ from protocol.messages import PolicyAnnounce, PolicySnapshot, SubtaskEvent
 from services.common.schedule import plain
 from services.common.schedule_facts import ScheduleFacts
 from services.evaluator.plan import Cell
+from services.policy.greedy import GreedyPolicy
+from services.policy.snapshot import SnapshotError
 
 
 def check_event(facts: ScheduleFacts, event: SubtaskEvent) -> str | None:
@@ -75,15 +77,33 @@ def check_announce(
     return f"reason {ann.reason!r} is not evaluated"
 
 
+def snapshot_problem(ann: PolicyAnnounce, snap: PolicySnapshot) -> str | None:
+    """A fetched snapshot against its announcement: the same version, kind, step, sub-task and
+    reason, and weights that rebuild the policy its metadata describes. Checked here, once, so
+    that a malformed, damaged or hostile snapshot (or one of another format) is refused with the
+    announcement instead of failing when its evaluation starts.
+
+    :param ann: the announcement.
+    :param snap: the snapshot fetched for it.
+    """
+    theirs = (snap.version, snap.kind, snap.step, snap.subtask, snap.reason)
+    ours = (ann.version, ann.kind, ann.step, ann.subtask, ann.reason)
+    if theirs != ours:
+        return f"the snapshot is {theirs}, the announcement {ours}"
+    try:
+        GreedyPolicy.from_snapshot(snap.kind, snap.metadata, snap.weights, seed=0)
+    except SnapshotError as exc:
+        return f"the snapshot does not rebuild: {exc}"
+    return None
+
+
 def snapshot_matches(ann: PolicyAnnounce, snap: PolicySnapshot) -> bool:
-    """The fetched snapshot is the announced one: version, kind, step, sub-task and reason."""
-    return (snap.version, snap.kind, snap.step, snap.subtask, snap.reason) == (
-        ann.version,
-        ann.kind,
-        ann.step,
-        ann.subtask,
-        ann.reason,
-    )
+    """Whether :func:`snapshot_problem` finds nothing.
+
+    :param ann: the announcement.
+    :param snap: the snapshot fetched for it.
+    """
+    return snapshot_problem(ann, snap) is None
 
 
 def snapshot_fits_cell(cell: Cell, snap: PolicySnapshot) -> bool:

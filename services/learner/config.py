@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING, Any
 
 from services.learner.agents import AGENTS
 from services.learner.epsilon import SCHEDULES
+from services.policy.observation import MAX_FRAME_STACK
 
 if TYPE_CHECKING:
     from services.learner.strategies.base import Strategy
@@ -33,7 +34,7 @@ INT_RANGES: dict[str, tuple[int, int]] = {
     # A transition holds two frame stacks (3 kB with 3 frames): 10**6 of them are 3 GB.
     "buffer_size": (1, 1_000_000),
     "target_update_period": (1, MAX_PERIOD),
-    "frame_stack": (1, 16),
+    "frame_stack": (1, MAX_FRAME_STACK),
     "torch_threads": (1, 256),
     "snapshot_period": (0, MAX_PERIOD),
     "checkpoint_period": (0, MAX_PERIOD),

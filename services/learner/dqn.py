@@ -41,7 +41,7 @@ from services.learner.strategies import STRATEGIES
 from services.learner.training_network import conv_backend, make_network
 from services.policy.greedy import greedy_action
 from services.policy.observation import FrameStack, Observation
-from services.policy.snapshot import SNAPSHOT_FORMAT, PolicyData, pack_arrays
+from services.policy.snapshot import SNAPSHOT_FORMAT, PolicyData, pack_weights
 
 
 def td_targets(
@@ -286,15 +286,13 @@ class DQNAgent:
     def snapshot(self) -> PolicyData:
         """The current greedy policy: the online network's weights (float32) and state encoder."""
         arrays = {k: v.detach().numpy() for k, v in self.online.state_dict().items()}
-        layout, weights = pack_arrays(arrays)
         metadata = {
             "format": SNAPSHOT_FORMAT,
             "algorithm": self.config.algorithm,
             "network": "cnn-8-16",
             "frame_stack": self.config.frame_stack,
-            "arrays": layout,
         }
-        return PolicyData(kind="dqn", metadata=metadata, weights=weights)
+        return PolicyData(kind="dqn", metadata=metadata, weights=pack_weights(arrays))
 
     def state_dict(self) -> dict[str, Any]:
         """Everything needed to resume bit for bit (plain SGD has no optimiser state beyond lr).

@@ -27,7 +27,7 @@ from services.learner.resume import check_resume
 from services.learner.rng import generator_state, set_generator_state
 from services.policy.greedy import greedy_action
 from services.policy.observation import DeviationBins, Observation
-from services.policy.snapshot import SNAPSHOT_FORMAT, PolicyData, pack_arrays
+from services.policy.snapshot import SNAPSHOT_FORMAT, PolicyData, pack_weights
 
 
 class QTableAgent:
@@ -170,14 +170,13 @@ class QTableAgent:
 
     def snapshot(self) -> PolicyData:
         """The current greedy policy: the Q-table and its state encoder."""
-        layout, weights = pack_arrays({"q": self.q_array()})
         metadata = {
             "format": SNAPSHOT_FORMAT,
             "algorithm": "qtable",
             "update": self.config.qtable_update,
             "n_bins": self.config.n_bins,
-            "arrays": layout,
         }
+        weights = pack_weights({"q": self.q_array()})
         return PolicyData(kind="qtable", metadata=metadata, weights=weights)
 
     def state_dict(self) -> dict[str, Any]:

@@ -15,8 +15,8 @@ from typing import Any, Protocol
 import numpy as np
 
 from protocol.actions import N_ACTIONS
-from services.policy.observation import DeviationBins, FrameStack, Observation
-from services.policy.snapshot import SNAPSHOT_FORMAT, SnapshotError, unpack_arrays
+from services.policy.observation import MAX_FRAME_STACK, DeviationBins, FrameStack, Observation
+from services.policy.snapshot import SNAPSHOT_FORMAT, SnapshotError, read_weights
 
 
 def greedy_action(q: np.ndarray | list[float], rng: np.random.Generator) -> int:
@@ -59,19 +59,23 @@ class GreedyPolicy:
         :param metadata: the snapshot's metadata.
         :param weights: the snapshot's weight bytes.
         :param seed: seed of the tie-breaking generator.
-        :raises SnapshotError: on a malformed snapshot, naming the field.
+        :raises SnapshotError: on a malformed snapshot or one of another format, naming the
+            field; the weights are checked in full (see
+            :func:`services.policy.snapshot.read_weights`) before anything is built from them.
         """
         if not isinstance(metadata, Mapping):
             raise SnapshotError("metadata: expected a mapping")
         fmt = metadata.get("format")
-        if fmt != SNAPSHOT_FORMAT:
-            raise SnapshotError(f"metadata.format: expected {SNAPSHOT_FORMAT}, got {fmt!r}")
-        arrays = unpack_arrays(metadata.get("arrays"), weights)
+        if type(fmt) is not int or fmt != SNAPSHOT_FORMAT:
+            raise SnapshotError(
+                f"metadata.format: snapshot format {fmt!r}, this trackshift reads only "
+                f"{SNAPSHOT_FORMAT} (the snapshot was written by another build; rerun with --fresh)"
+            )
         rng = np.random.default_rng(seed)
         if kind == "qtable":
-            return cls(_QTablePolicy(metadata, arrays, rng))
+            return cls(_QTablePolicy(metadata, weights, rng))
         if kind == "dqn":
-            return cls(_NetworkPolicy(metadata, arrays, rng))
+            return cls(_NetworkPolicy(metadata, weights, rng))
         raise SnapshotError(f"kind: expected 'qtable' or 'dqn', got {kind!r}")
 
     def reset(self, obs: Observation) -> None:
@@ -83,22 +87,20 @@ class GreedyPolicy:
         return self._impl.act(obs)
 
 
-def _int_field(metadata: Mapping[str, Any], name: str) -> int:
+def _int_field(metadata: Mapping[str, Any], name: str, high: int | None = None) -> int:
     value = metadata.get(name)
-    if not isinstance(value, int) or isinstance(value, bool) or value < 1:
-        raise SnapshotError(f"metadata.{name}: expected a positive int, got {value!r}")
+    if type(value) is not int or value < 1 or (high is not None and value > high):
+        bound = "a positive int" if high is None else f"an int in 1..{high}"
+        raise SnapshotError(f"metadata.{name}: expected {bound}, got {value!r}")
     return value
 
 
 class _QTablePolicy:
-    def __init__(
-        self, metadata: Mapping[str, Any], arrays: dict[str, np.ndarray], rng: Any
-    ) -> None:
+    def __init__(self, metadata: Mapping[str, Any], weights: bytes, rng: Any) -> None:
         n_bins = _int_field(metadata, "n_bins")
-        q = arrays.get("q")
-        if q is None or q.shape != (n_bins, N_ACTIONS):
-            raise SnapshotError(f"arrays.q: expected shape {(n_bins, N_ACTIONS)}")
-        self._rows = q.tolist()
+        # n_bins needs no bound of its own: a table larger than the blob is refused unread
+        expected = {"q": (np.dtype(np.float64), (n_bins, N_ACTIONS))}
+        self._rows = read_weights(weights, expected)["q"].tolist()
         self._bins = DeviationBins(n_bins)
         self._rng = rng
 
@@ -110,25 +112,21 @@ class _QTablePolicy:
 
 
 class _NetworkPolicy:
-    def __init__(
-        self, metadata: Mapping[str, Any], arrays: dict[str, np.ndarray], rng: Any
-    ) -> None:
+    def __init__(self, metadata: Mapping[str, Any], weights: bytes, rng: Any) -> None:
         import torch  # only deep snapshots pay for torch
 
         from services.policy.network import QNetwork
 
-        frames = _int_field(metadata, "frame_stack")
+        # bounded before the network is built: its first layer grows with the frames
+        frames = _int_field(metadata, "frame_stack", MAX_FRAME_STACK)
         self._torch = torch
         self._net = QNetwork(frames=frames)
-        expected = self._net.state_dict()
-        if set(arrays) != set(expected):
-            raise SnapshotError(f"arrays: expected names {sorted(expected)}, got {sorted(arrays)}")
-        for name, tensor in expected.items():
-            if tuple(arrays[name].shape) != tuple(tensor.shape):
-                raise SnapshotError(f"arrays.{name}: expected shape {tuple(tensor.shape)}")
-        self._net.load_state_dict(
-            {k: torch.from_numpy(v.astype(np.float32)) for k, v in arrays.items()}
-        )
+        expected = {
+            name: (np.dtype(np.float32), tuple(tensor.shape))
+            for name, tensor in self._net.state_dict().items()
+        }
+        arrays = read_weights(weights, expected)
+        self._net.load_state_dict({k: torch.from_numpy(v) for k, v in arrays.items()})
         self._net.eval()
         self._stack = FrameStack(frames)
         self._rng = rng
@@ -145,4 +143,8 @@ class _NetworkPolicy:
         with self._torch.inference_mode():
             x = self._torch.from_numpy(self._stack.tensor_array()).unsqueeze(0)
             q = self._net(x)[0].numpy()
+        if np.isnan(q).any():
+            # Finite weights can still overflow to NaN, which compares false with everything and
+            # leaves greedy_action no largest value: a NaN action is the worst one instead.
+            q = np.where(np.isnan(q), -np.inf, q)
         return greedy_action(q, self._rng)

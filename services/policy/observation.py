@@ -57,6 +57,11 @@ class DeviationBins:
         return 0 if b < 0 else (self.n - 1 if b >= self.n else b)
 
 
+MAX_FRAME_STACK = 16
+"""Most frames in a stack: the learner's config refuses more, and a snapshot asking for more is
+refused before a network that large is built."""
+
+
 class FrameStack:
     """The deep learners' state: the last ``k`` frames in grayscale, stacked, oldest first.
 

@@ -27,7 +27,7 @@ from protocol.messages import (
 from services.common.schedule_facts import ScheduleFacts
 from services.evaluator.core import EvaluatorCore
 from services.evaluator.settings import EvaluatorSettings
-from services.policy.snapshot import SNAPSHOT_FORMAT, pack_arrays
+from services.policy.snapshot import SNAPSHOT_FORMAT, pack_weights
 
 LOG = logging.getLogger("test.evaluator.core")
 KEYS = Keys("core")
@@ -57,10 +57,10 @@ def qtable_snapshot(ann: PolicyAnnounce) -> PolicySnapshot:
     """A Q-table snapshot that is ``ann``'s, with Q-values of its own (seeded by the version,
     so each policy drives differently)."""
     q = np.random.default_rng(ann.version).uniform(-1.0, 1.0, size=(N_BINS, N_ACTIONS))
-    layout, raw = pack_arrays({"q": q})
-    meta = {"format": SNAPSHOT_FORMAT, "n_bins": N_BINS, "arrays": layout}
+    meta = {"format": SNAPSHOT_FORMAT, "n_bins": N_BINS}
+    weights = pack_weights({"q": q})
     return PolicySnapshot(version=ann.version, kind=ann.kind, step=ann.step, subtask=ann.subtask,
-                          reason=ann.reason, metadata=meta, weights=raw)  # fmt: skip
+                          reason=ann.reason, metadata=meta, weights=weights)  # fmt: skip
 
 
 def subtask_event(facts: ScheduleFacts, kind: str, index: int = -1) -> SubtaskEvent:

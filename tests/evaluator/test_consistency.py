@@ -3,6 +3,7 @@ schedule it resolved from the experiment document."""
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 import pytest
@@ -14,9 +15,11 @@ from services.evaluator.consistency import (
     check_event,
     snapshot_fits_cell,
     snapshot_matches,
+    snapshot_problem,
 )
 from services.evaluator.plan import Cell
 from services.evaluator.settings import resolve
+from tests.evaluator.fakes import qtable_snapshot
 
 DOC: dict[str, Any] = {"experiment": {"train_steps": 300, "seed": 1}}
 FACTS = schedule_facts(DOC)
@@ -98,8 +101,7 @@ def test_announcements_against_the_schedule_and_earlier_ones() -> None:
 
 
 def snap(version: int, step: int, subtask: int, reason: str) -> PolicySnapshot:
-    return PolicySnapshot(version=version, kind="qtable", step=step, subtask=subtask,
-                          reason=reason, metadata={}, weights=b"\x00")  # fmt: skip
+    return qtable_snapshot(ann(version, step, subtask, reason))
 
 
 def test_a_snapshot_must_be_the_one_announced_and_fit_its_cell() -> None:
@@ -111,3 +113,17 @@ def test_a_snapshot_must_be_the_one_announced_and_fit_its_cell() -> None:
     assert snapshot_fits_cell(Cell(0, 0, 1, 50), snap(0, 0, -1, "initial"))
     assert not snapshot_fits_cell(Cell(1, 0, 1, 50), snap(0, 0, -1, "initial"))
     assert snapshot_fits_cell(Cell(-1, 4, 1, 50, 450), snap(4, 450, 1, "periodic"))
+
+
+def test_a_snapshot_whose_weights_do_not_rebuild_is_not_the_one_announced() -> None:
+    real = snap(1, 300, 0, "subtask_end")
+    assert snapshot_problem(ann(1, 300, 0), real) is None
+    truncated = dataclasses.replace(real, weights=real.weights[:-1])
+    problem = snapshot_problem(ann(1, 300, 0), truncated)
+    assert problem is not None and "does not rebuild" in problem and "weights" in problem
+    old = dataclasses.replace(real, metadata={**real.metadata, "format": 1})
+    problem = snapshot_problem(ann(1, 300, 0), old)
+    assert problem is not None and "snapshot format 1" in problem
+    assert not snapshot_matches(ann(1, 300, 0), truncated)
+    other = snapshot_problem(ann(1, 300, 0), snap(1, 301, 0, "subtask_end"))
+    assert other is not None and "announcement" in other

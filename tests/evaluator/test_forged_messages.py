@@ -9,7 +9,7 @@ from protocol.keys import Keys
 from protocol.messages import Message, PolicyAnnounce, PolicySnapshot, SubtaskEvent
 from services.evaluator.core import EvaluatorCore
 from services.evaluator.settings import resolve
-from tests.evaluator.fakes import LOG, FakePeers, StubSimulator
+from tests.evaluator.fakes import LOG, FakePeers, StubSimulator, qtable_snapshot
 
 KEYS = Keys("forged")
 
@@ -20,9 +20,7 @@ def ann(version: int, step: int, subtask: int, reason: str = "subtask_end") -> P
 
 
 def snap(a: PolicyAnnounce, **change: object) -> PolicySnapshot:
-    fields = {"version": a.version, "kind": a.kind, "step": a.step, "subtask": a.subtask,
-              "reason": a.reason, **change}  # fmt: skip
-    return PolicySnapshot(**fields, metadata={}, weights=b"\x01")  # type: ignore[arg-type]
+    return dataclasses.replace(qtable_snapshot(a), **change)  # type: ignore[arg-type]
 
 
 def evaluator(served: dict[int, PolicySnapshot]) -> tuple[EvaluatorCore, FakePeers]:
@@ -77,3 +75,30 @@ def test_a_contradicting_subtask_event_is_refused() -> None:
     core.on_subtask_event(real)
     assert core.plan.settings == {1: {"track": "zero", "overrides": {}}}
     assert core.rejects.as_dict() == {"schedule_mismatch": 1}
+
+
+def test_a_snapshot_whose_weights_do_not_rebuild_is_refused_and_nothing_crashes() -> None:
+    initial = ann(0, 0, -1, "initial")
+    good = snap(initial)
+    start = SubtaskEvent(env="train", kind="start", index=0, track="straight", steps=300,
+                         overrides={}, at_step=0, count=3)  # fmt: skip
+    forged = [
+        dataclasses.replace(good, weights=good.weights[:-8]),
+        dataclasses.replace(good, weights=good.weights + b"\0"),
+        dataclasses.replace(good, metadata={**good.metadata, "format": 1}),
+        dataclasses.replace(good, metadata={**good.metadata, "n_bins": 6}),
+        dataclasses.replace(good, kind="dqn"),  # another kind than announced
+    ]
+    for bad in forged:
+        core, _ = evaluator({0: bad})
+        core.on_subtask_event(start)
+        core.on_announce(initial)
+        assert 0 not in core.snapshot_cache
+        assert core.rejects.as_dict() == {"snapshot_mismatch": 1}
+        assert core.start_next() is None and core.job is None  # waits for a real one
+    core, _ = evaluator({0: good})
+    core.on_subtask_event(start)
+    core.on_announce(initial)
+    assert core.snapshot_cache[0] == good and core.rejects.as_dict() == {}
+    core.start_next()
+    assert core.job is not None

@@ -9,6 +9,7 @@ drove them, so either resumes the other's run.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import shutil
 import signal
@@ -20,9 +21,12 @@ from typing import Any
 
 import pytest
 
+from protocol.codec import encode
+from protocol.messages import PolicySnapshot
 from services.common import statefile
 from services.common.config_file import ConfigError
 from services.common.statefile import EVALUATOR_FILE, LEARNER_FILE
+from services.policy.snapshot import SNAPSHOT_FORMAT
 from services.simulator.journal import CHECKPOINT_GLOB
 from tests.integration.conftest import ROOT, load_results, run_cli
 from trackshift.experiment import resolve_experiment
@@ -190,6 +194,23 @@ def test_partial_run_dir_reuses_its_config_or_refuses(tmp_path: Path) -> None:
     (run_dir / "config.json").write_text(json.dumps(rt.document))
     with pytest.raises(ConfigError, match="realtime"):
         resume_experiment(run_dir, _experiment(realtime=True))
+
+
+def test_a_partial_run_with_snapshots_of_an_older_format_is_refused(tmp_path: Path) -> None:
+    run_dir = tmp_path / "run"
+    (run_dir / "snapshots").mkdir(parents=True)
+    first = _experiment()
+    (run_dir / "config.json").write_text(json.dumps(first.document))
+    snap = PolicySnapshot(0, "qtable", 0, -1, "initial", {"format": SNAPSHOT_FORMAT}, b"")
+    (run_dir / "snapshots" / "v00000.snap").write_bytes(encode(snap))
+    assert resume_experiment(run_dir, _experiment())[1]
+    old = dataclasses.replace(snap, metadata={"format": 1, "arrays": []})
+    (run_dir / "snapshots" / "v00000.snap").write_bytes(encode(old))
+    with pytest.raises(ConfigError, match=r"v00000\.snap .*snapshot format 1, this") as e:
+        resume_experiment(run_dir, _experiment())
+    assert str(e.value).endswith("(written by an older build); rerun with --fresh")
+    (run_dir / "snapshots" / "v00000.snap").write_bytes(b"garbage")  # the learner's to count
+    assert resume_experiment(run_dir, _experiment())[1]
 
 
 def test_fresh_clears_only_what_a_run_writes(tmp_path: Path) -> None:

@@ -10,7 +10,7 @@ from services.learner.dqn import DivergenceError, td_targets
 from services.learner.presets import get_preset
 from services.learner.replay import Batch
 from services.policy.greedy import GreedyPolicy
-from services.policy.snapshot import SnapshotError
+from services.policy.snapshot import SNAPSHOT_FORMAT, SnapshotError, read_weights
 
 from .helpers import drive, random_obs
 
@@ -106,9 +106,22 @@ def test_snapshot_policy_acts_like_agent_greedy():
         assert policy.act(o) == int(np.argmax(q))
 
 
+def test_snapshot_weights_are_the_online_network_bit_for_bit():
+    agent = make_agent(small("dqn-er"), seed=2)
+    rng = np.random.default_rng(1)
+    agent.reset(random_obs(rng))
+    drive(agent, rng, 30)
+    snap = agent.snapshot()
+    online = {k: v.detach().numpy() for k, v in agent.online.state_dict().items()}
+    expected = {k: (v.dtype, v.shape) for k, v in online.items()}
+    back = read_weights(snap.weights, expected)
+    assert all(back[k].tobytes() == v.tobytes() for k, v in online.items())
+    assert "arrays" not in snap.metadata and snap.metadata["format"] == SNAPSHOT_FORMAT
+
+
 def test_snapshot_rejects_malformed():
     snap = make_agent(small("dqn-er"), seed=2).snapshot()
-    with pytest.raises(SnapshotError, match="arrays"):
+    with pytest.raises(SnapshotError, match="weights"):
         GreedyPolicy.from_snapshot("dqn", snap.metadata, snap.weights[:-4], seed=0)
     with pytest.raises(SnapshotError, match="kind"):
         GreedyPolicy.from_snapshot("ppo", snap.metadata, snap.weights, seed=0)

@@ -6,6 +6,7 @@ from services.learner.epsilon import InverseTaskDecay
 from services.learner.presets import get_preset
 from services.policy.greedy import GreedyPolicy
 from services.policy.observation import DeviationBins, Observation
+from services.policy.snapshot import read_weights
 
 IMG = np.zeros((5, 100, 3), dtype=np.uint8)
 
@@ -152,6 +153,9 @@ def test_snapshot_policy_acts_like_agent_greedy():
         row = agent.q[agent.state]
         if row.count(max(row)) == 1:
             assert policy.act(o) == agent.greedy() == int(np.argmax(row))
+    q = agent.q_array()
+    back = read_weights(snap.weights, {"q": (q.dtype, q.shape)})["q"]
+    assert back.tobytes() == q.tobytes()  # the table bit for bit
 
 
 def test_state_dict_round_trip_resumes_identically():

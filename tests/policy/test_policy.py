@@ -1,9 +1,8 @@
 import numpy as np
 import pytest
 
-from services.policy.greedy import GreedyPolicy, greedy_action
+from services.policy.greedy import greedy_action
 from services.policy.observation import FrameStack, Observation
-from services.policy.snapshot import SnapshotError, pack_arrays, unpack_arrays
 
 
 def test_observation_validates_fields():
@@ -32,21 +31,6 @@ def test_frame_stack_reset_push_and_scale():
     assert int(FrameStack.gray(pure_green)[0, 0]) == (150 * 200 + 128) >> 8
 
 
-def test_pack_unpack_round_trip_and_errors():
-    arrays = {"a": np.arange(6, dtype=np.float32).reshape(2, 3), "b": np.ones(4, dtype=np.float64)}
-    layout, raw = pack_arrays(arrays)
-    back = unpack_arrays(layout, raw)
-    for k, v in arrays.items():
-        np.testing.assert_array_equal(back[k], v)
-        assert back[k].dtype == v.dtype
-    with pytest.raises(SnapshotError, match=r"arrays\[1\]"):
-        unpack_arrays(layout, raw[:-1])
-    with pytest.raises(SnapshotError, match="dtype"):
-        unpack_arrays([{**layout[0], "dtype": "|O"}], raw)
-    with pytest.raises(SnapshotError, match="only float32/float64"):
-        pack_arrays({"x": np.arange(3)})
-
-
 def test_greedy_ties_random_but_seeded():
     q = [0.0] * 9
     a = [greedy_action(q, np.random.default_rng(5)) for _ in range(1)]
@@ -56,13 +40,3 @@ def test_greedy_ties_random_but_seeded():
     assert seq1 == seq2 and len(set(seq1)) > 3
     assert a[0] == seq1[0]
     assert greedy_action(np.array([0.0, 2.0, 1.0]), rng1) == 1
-
-
-def test_qtable_snapshot_shape_checked():
-    layout, raw = pack_arrays({"q": np.zeros((5, 9))})
-    meta = {"format": 1, "n_bins": 33, "arrays": layout}
-    with pytest.raises(SnapshotError, match=r"arrays\.q"):
-        GreedyPolicy.from_snapshot("qtable", meta, raw, seed=0)
-    meta["n_bins"] = 5
-    policy = GreedyPolicy.from_snapshot("qtable", meta, raw, seed=0)
-    assert 0 <= policy.act(Observation(np.zeros((5, 100, 3), dtype=np.uint8), 50.0)) < 9

@@ -156,7 +156,8 @@ def resume_experiment(
         the stored one.
     :returns: (experiment, whether a partial run is resumed)
     :raises ConfigError: the directory holds another experiment (the differences named), a run's
-        files without a config.json, a realtime run, or a run with several training envs.
+        files without a config.json, a realtime run, a run with several training envs, or one
+        whose snapshots are of another format (:func:`check_snapshots`).
     """
     from trackshift.experiment import resolve_experiment
 
@@ -191,7 +192,36 @@ def resume_experiment(
             f"{run_dir} holds a partial run: a run with train_envs > 1 cannot be resumed (no "
             "checkpoints); rerun with --fresh"
         )
+    check_snapshots(run_dir)
     return stored, True
+
+
+def check_snapshots(run_dir: Path) -> None:
+    """Refuse a partial run whose snapshots another build wrote: the evaluator refuses every
+    snapshot of another format, so the run would wait for policies that never come. The first
+    snapshot is enough: a run whose snapshots are of another format is never resumed, so every
+    snapshot of a run is of the format of the build that started it.
+
+    :param run_dir: the run directory.
+    :raises ConfigError: naming the file, its format and what to do.
+    """
+    from protocol.codec import ProtocolError, decode
+    from protocol.messages import PolicySnapshot
+    from services.policy.snapshot import SNAPSHOT_FORMAT
+
+    snaps = sorted((run_dir / SNAPSHOTS).glob("v*.snap"))
+    if not snaps:
+        return
+    try:
+        snap = decode(snaps[0].read_bytes(), PolicySnapshot)
+    except (OSError, ProtocolError):
+        return  # not ours to judge: the learner counts an unreadable snapshot as a rejection
+    fmt = snap.metadata.get("format")
+    if fmt != SNAPSHOT_FORMAT:
+        raise ConfigError(
+            f"{SNAPSHOTS}/{snaps[0].name} in {run_dir}: snapshot format {fmt!r}, this trackshift "
+            f"reads only {SNAPSHOT_FORMAT} (written by an older build); rerun with --fresh"
+        )
 
 
 def resume_note(run_dir: Path, exp: Experiment) -> str:
