@@ -20,9 +20,6 @@ if TYPE_CHECKING:
 
 QTABLE_UPDATES = ("watkins", "speedy")
 SPEEDY_ALPHAS = ("constant", "azar")
-LATER_FIELDS: dict[str, Any] = {"act_first": False, "reference_period": 1}
-"""Fields a stored checkpoint's config may lack, each with the value its absence means: a
-checkpoint whose config lacks one was made with that value (see :func:`checkpoint_config`)."""
 
 
 MAX_PERIOD = 10**9
@@ -280,15 +277,6 @@ def _method_settings(
         else:
             out[name] = f.default
     return out
-
-
-def checkpoint_config(state: Mapping[str, Any]) -> Any:
-    """A checkpoint's config mapping, the :data:`LATER_FIELDS` it predates filled in, so that a
-    run checkpointed before a field existed still resumes (anything else is returned as is)."""
-    theirs = state.get("config")
-    if not isinstance(theirs, Mapping):
-        return theirs
-    return {**LATER_FIELDS, **theirs}
 
 
 def _choice(name: str, value: Any, allowed: Collection[str]) -> None:

@@ -332,8 +332,7 @@ class DQNAgent:
         self.frames.frames[:] = frames
         self.steps = int(state["steps"])
         self.updates = int(state["updates"])
-        # a checkpoint from before the target cache: a fresh version matches no cached entry
-        self.target_version = int(state.get("target_version", self.target_version + 1))
+        self.target_version = int(state["target_version"])
         self._current = TransitionStore(1, self.config.frame_stack)
         self._pending.clear()
 

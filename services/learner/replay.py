@@ -238,8 +238,6 @@ class TransitionStore:
         if n > store.capacity:
             raise ValueError(f"memory.size: {n} exceeds capacity {store.capacity}")
         for name in _ARRAYS:
-            if name not in state and name.startswith("q_"):
-                continue  # a checkpoint without the target cache: every entry stays stale
             arr = np.asarray(state[name])
             target = getattr(store, name)
             if arr.shape != (n, *target.shape[1:]):

@@ -301,20 +301,25 @@ def test_act_first_config_field():
     assert "act_first" in describe(get_preset("dqn-er", {"act_first": True}))
 
 
+OLDER_BUILD = r"\(written by an older build, before the field existed\); rerun with --fresh"
+
+
 @pytest.mark.parametrize("preset", ["qtable", "dqn-er"])
-def test_checkpoints_without_the_field_resume_and_other_orders_are_refused(preset):
+def test_checkpoints_without_the_field_and_other_orders_are_refused(preset):
     a = make_agent(config(preset), seed=1)
     rng = np.random.default_rng(2)
     a.reset(random_obs(rng))
     a.step(a.act(), 0.1, random_obs(rng), False, False)
+    make_agent(config(preset), seed=2).load_state_dict(a.state_dict())  # this build's: resumes
     old = a.state_dict()
     old["config"] = {k: v for k, v in old["config"].items() if k != "act_first"}
-    make_agent(config(preset), seed=2).load_state_dict(old)  # written before act_first existed
-    with pytest.raises(ValueError, match="act_first"):
+    with pytest.raises(ValueError, match=f"config: checkpoint has no act_first {OLDER_BUILD}"):
+        make_agent(config(preset), seed=2).load_state_dict(old)
+    with pytest.raises(ValueError, match="other values for act_first"):
         make_agent(config(preset, act_first=True), seed=2).load_state_dict(a.state_dict())
 
 
-def test_agem_checkpoints_from_before_reference_period_resume():
+def test_agem_checkpoints_without_reference_period_or_with_unknown_fields_are_refused():
     a = make_agent(config("dqn-agem"), seed=1)
     rng = np.random.default_rng(2)
     a.on_subtask_start(0)
@@ -322,8 +327,31 @@ def test_agem_checkpoints_from_before_reference_period_resume():
     a.step(a.act(), 0.1, random_obs(rng), False, False)
     old = a.state_dict()
     old["config"] = {k: v for k, v in old["config"].items() if k != "reference_period"}
-    for key in ("refs", "ref_age"):  # nor did the strategy keep a reference cache
-        del old["strategy"][key]
-    make_agent(config("dqn-agem"), seed=2).load_state_dict(old)
-    with pytest.raises(ValueError, match="reference_period"):
-        make_agent(config("dqn-agem", reference_period=3), seed=2).load_state_dict(old)
+    with pytest.raises(ValueError, match=f"checkpoint has no reference_period {OLDER_BUILD}"):
+        make_agent(config("dqn-agem"), seed=2).load_state_dict(old)
+    other = a.state_dict()
+    other["config"]["retired_field"] = 1
+    with pytest.raises(ValueError, match=r"does not know, retired_field \(written by another"):
+        make_agent(config("dqn-agem"), seed=2).load_state_dict(other)
+    with pytest.raises(ValueError, match="other values for reference_period"):
+        make_agent(config("dqn-agem", reference_period=3), seed=2).load_state_dict(a.state_dict())
+    # another method's checkpoint lacks A-GEM's settings: the method is what is named
+    with pytest.raises(ValueError, match=r"other values for .*\bmethod\b"):
+        make_agent(config("dqn-agem"), seed=2).load_state_dict(
+            make_agent(config("dqn-er"), seed=1).state_dict()
+        )
+
+
+def test_a_learner_checkpoint_from_an_older_build_is_refused_naming_the_field(tmp_path):
+    frames = frame_stream(11)
+    node = make_node(config("qtable"), seed=5, run_dir=tmp_path, every=7)
+    feed(node, frames[:20])
+    path = tmp_path / statefile.LEARNER_FILE
+    state = statefile.load(path, "learner")
+    del state["agent"]["config"]["act_first"]
+    statefile.save(path, "learner", state)
+    with pytest.raises(statefile.StateFileError) as err:
+        make_node(config("qtable"), seed=5, run_dir=tmp_path, every=7).start()
+    message = str(err.value)
+    assert message.startswith("checkpoints/learner.safetensors: does not match this learner")
+    assert "checkpoint has no act_first (written by an older build" in message

@@ -114,9 +114,10 @@ def test_target_cache_survives_a_checkpoint_round_trip():
     assert np.array_equal(back.q_version[:4], store.q_version[:4])
     assert np.array_equal(back.q_next[:4], store.q_next[:4])
     assert back.obs_f is not None and np.array_equal(back.obs_f[:4], store.obs_f[:4])
-    old = store.state_dict()
+    old = store.state_dict()  # as written before the cache was checkpointed: refused
     del old["q_next"], old["q_version"]
-    assert (TransitionStore.from_state_dict(old, 3).q_version == -1).all()
+    with pytest.raises(KeyError, match="q_next"):
+        TransitionStore.from_state_dict(old, 3)
 
 
 @pytest.mark.parametrize("batch", [2, MKLDNN_MIN_BATCH])

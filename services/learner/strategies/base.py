@@ -150,9 +150,9 @@ class EpisodicMemory(Strategy):
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.memory.load_state_dict(state["memory"])
         self.projections = int(state["projections"])
-        refs = state.get("refs")  # absent in checkpoints written before reference_period
+        refs = state["refs"]
         self._refs = None if refs is None else torch.from_numpy(np.asarray(refs, np.float32))
-        self._ref_age = int(state.get("ref_age", 0))
+        self._ref_age = int(state["ref_age"])
 
 
 STRATEGIES: Registry[type[Strategy]] = Registry("method")
