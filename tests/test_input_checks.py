@@ -35,7 +35,6 @@ from services.common.config_file import (
     ConfigError,
     load_document,
 )
-from services.learner import config as learner_config
 from services.learner.config import INT_RANGES, LearnerConfig
 from services.learner.strategies import STRATEGIES
 from services.simulator.tracks import (
@@ -164,7 +163,7 @@ def test_every_learner_integer_field_has_a_range() -> None:
             config = dataclasses.replace(LearnerConfig(method=method), **{name: 10**12})
             try:
                 strategy.check_config(config)
-            except learner_config.ConfigError as error:
+            except ConfigError as error:
                 if error.field == name:
                     refused_by.append(method)
         assert refused_by, f"{name}: no range"

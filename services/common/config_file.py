@@ -42,7 +42,25 @@ period): far above any real run, and below what the int64 message fields could o
 
 
 class ConfigError(ValueError):
-    """A config file or option is wrong; the message names the file and the field."""
+    """A config file or option is wrong; the message names the file and the field.
+
+    :param message: what is wrong, and where.
+    :param field: the offending field's name when the raiser knows it only by name (a field of
+        the learner's config, placed in the file by ``services.learner.settings``); else None.
+    """
+
+    def __init__(self, message: str, field: str | None = None) -> None:
+        super().__init__(message)
+        self.field = field
+
+    @classmethod
+    def of_field(cls, field: str, problem: str) -> ConfigError:
+        """The error of the field named ``field``, its message ``"<field>: <problem>"``.
+
+        :param field: the field's name.
+        :param problem: what is wrong with it.
+        """
+        return cls(f"{field}: {problem}", field)
 
 
 def load_document(path: str | Path) -> dict[str, Any]:

@@ -11,6 +11,7 @@ from collections.abc import Collection, Mapping
 from dataclasses import dataclass, fields
 from typing import TYPE_CHECKING, Any
 
+from services.common.config_file import ConfigError
 from services.learner.agents import AGENTS
 from services.learner.epsilon import SCHEDULES
 from services.policy.observation import MAX_FRAME_STACK
@@ -39,14 +40,6 @@ INT_RANGES: dict[str, tuple[int, int]] = {
 """The range of every integer field but the methods' own, which their strategies check (the
 upper bounds are typo guards: a stray digit must not allocate gigabytes or make a period that
 never comes)."""
-
-
-class ConfigError(ValueError):
-    """An invalid learner configuration; ``field`` names the offending field."""
-
-    def __init__(self, field: str, message: str) -> None:
-        super().__init__(f"{field}: {message}")
-        self.field = field
 
 
 @dataclass
@@ -137,7 +130,7 @@ class LearnerConfig:
         :raises ConfigError: naming the unknown or invalid field.
         """
         if not isinstance(data, Mapping):
-            raise ConfigError("learner", f"expected a mapping, got {type(data).__name__}")
+            raise ConfigError.of_field("learner", f"expected a mapping, got {type(data).__name__}")
         known = _field_types()
         start = base or cls()
         values = {k: v for k, v in start.to_dict().items() if k in known}
@@ -176,28 +169,36 @@ class LearnerConfig:
         for name in ("lr", "gamma", "epsilon_min", "epsilon_decay", "huber_delta"):
             check_number(name, getattr(self, name))
         if self.lr <= 0:
-            raise ConfigError("lr", f"must be > 0, got {self.lr}")
+            raise ConfigError.of_field("lr", f"must be > 0, got {self.lr}")
         if not 0 <= self.gamma < 1:
-            raise ConfigError("gamma", f"must be in [0, 1), got {self.gamma}")
+            raise ConfigError.of_field("gamma", f"must be in [0, 1), got {self.gamma}")
         if not 0 <= self.epsilon_min <= 1:
-            raise ConfigError("epsilon_min", f"must be in [0, 1], got {self.epsilon_min}")
+            raise ConfigError.of_field("epsilon_min", f"must be in [0, 1], got {self.epsilon_min}")
         if not 0 <= self.epsilon_decay < 1:
-            raise ConfigError("epsilon_decay", f"must be in [0, 1), got {self.epsilon_decay}")
+            raise ConfigError.of_field(
+                "epsilon_decay", f"must be in [0, 1), got {self.epsilon_decay}"
+            )
         if self.huber_delta <= 0:
-            raise ConfigError("huber_delta", f"must be > 0, got {self.huber_delta}")
+            raise ConfigError.of_field("huber_delta", f"must be > 0, got {self.huber_delta}")
         for name, (low, high) in INT_RANGES.items():
             check_int(name, getattr(self, name), low, high)
         if not isinstance(self.act_first, bool):
-            raise ConfigError("act_first", f"must be true or false, got {self.act_first!r}")
+            raise ConfigError.of_field(
+                "act_first", f"must be true or false, got {self.act_first!r}"
+            )
         if self.algorithm == "qtable" and self.lr > 1:
-            raise ConfigError("lr", f"a Q-table step size must be in (0, 1], got {self.lr}")
+            raise ConfigError.of_field(
+                "lr", f"a Q-table step size must be in (0, 1], got {self.lr}"
+            )
         if not AGENTS[self.algorithm].strategies:
             if self.method != "none":
-                raise ConfigError(
+                raise ConfigError.of_field(
                     "method", "Q-tables learn from the current transition only: use 'none'"
                 )
             if self.method_settings:
-                raise ConfigError(next(iter(self.method_settings)), "unknown learner field")
+                raise ConfigError.of_field(
+                    next(iter(self.method_settings)), "unknown learner field"
+                )
             return
         strategies = _strategies()
         _choice("method", self.method, strategies)
@@ -205,7 +206,7 @@ class LearnerConfig:
         declared = [] if strategy.settings is None else [f.name for f in fields(strategy.settings)]
         for key in self.method_settings:
             if key not in declared:
-                raise ConfigError(key, f"not a setting of method {self.method!r}")
+                raise ConfigError.of_field(key, f"not a setting of method {self.method!r}")
         strategy.check_config(self)
 
 
@@ -215,9 +216,9 @@ def check_number(name: str, value: Any, minimum: float | None = None) -> float:
     :raises ConfigError: naming ``name``.
     """
     if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise ConfigError(name, f"must be a finite number, got {value!r}")
+        raise ConfigError.of_field(name, f"must be a finite number, got {value!r}")
     if minimum is not None and value < minimum:
-        raise ConfigError(name, f"must be >= {minimum}, got {value}")
+        raise ConfigError.of_field(name, f"must be >= {minimum}, got {value}")
     return float(value)
 
 
@@ -227,7 +228,7 @@ def check_int(name: str, value: Any, low: int, high: int) -> int:
     :raises ConfigError: naming ``name``.
     """
     if not isinstance(value, int) or isinstance(value, bool) or not low <= value <= high:
-        raise ConfigError(name, f"must be an integer in {low}..{high}, got {value!r}")
+        raise ConfigError.of_field(name, f"must be an integer in {low}..{high}, got {value!r}")
     return value
 
 
@@ -265,9 +266,11 @@ def _method_settings(
         if key in declared:
             continue
         if key in owners:
-            raise ConfigError(key, f"a setting of method {owners[key]!r}, not of {method!r}")
+            raise ConfigError.of_field(
+                key, f"a setting of method {owners[key]!r}, not of {method!r}"
+            )
         known = ", ".join([*_field_types(), *declared])
-        raise ConfigError(key, f"unknown learner field; known: {known}")
+        raise ConfigError.of_field(key, f"unknown learner field; known: {known}")
     out: dict[str, Any] = {}
     for name, f in declared.items():
         if name in given:
@@ -281,18 +284,24 @@ def _method_settings(
 
 def _choice(name: str, value: Any, allowed: Collection[str]) -> None:
     if value not in allowed:
-        raise ConfigError(name, f"unknown value {value!r}; expected one of {', '.join(allowed)}")
+        raise ConfigError.of_field(
+            name, f"unknown value {value!r}; expected one of {', '.join(allowed)}"
+        )
 
 
 def _coerce(name: str, annotation: Any, value: Any) -> Any:
     """Accept ints for float fields (TOML/JSON write 1 for 1.0); refuse other type mismatches."""
     if str(annotation) == "bool":
         if not isinstance(value, bool):
-            raise ConfigError(name, f"expected true or false, got {type(value).__name__} {value!r}")
+            raise ConfigError.of_field(
+                name, f"expected true or false, got {type(value).__name__} {value!r}"
+            )
         return value
     kind = {"float": float, "int": int, "str": str}.get(str(annotation))
     if kind is float and isinstance(value, int) and not isinstance(value, bool):
         return float(value)
     if kind is not None and (not isinstance(value, kind) or isinstance(value, bool)):
-        raise ConfigError(name, f"expected {kind.__name__}, got {type(value).__name__} {value!r}")
+        raise ConfigError.of_field(
+            name, f"expected {kind.__name__}, got {type(value).__name__} {value!r}"
+        )
     return value

@@ -18,7 +18,8 @@ import dataclasses
 from collections.abc import Mapping
 from typing import Any
 
-from services.learner.config import ConfigError, LearnerConfig
+from services.common.config_file import ConfigError
+from services.learner.config import LearnerConfig
 
 _QTABLE = LearnerConfig(algorithm="qtable", lr=0.5, batch_size=1, method="none", buffer_size=1)
 _ER = LearnerConfig(algorithm="dqn", lr=1e-2, batch_size=16, method="er", buffer_size=10_000)
@@ -50,5 +51,7 @@ def get_preset(name: str, overrides: Mapping[str, Any] | None = None) -> Learner
     :raises ConfigError: for an unknown preset (listing the known ones) or a bad override.
     """
     if name not in PRESETS:
-        raise ConfigError("preset", f"unknown preset {name!r}; known: {', '.join(PRESETS)}")
+        raise ConfigError.of_field(
+            "preset", f"unknown preset {name!r}; known: {', '.join(PRESETS)}"
+        )
     return LearnerConfig.from_mapping(dict(overrides or {}), base=PRESETS[name])

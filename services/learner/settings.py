@@ -11,7 +11,6 @@ from typing import Any
 
 from services.common.config_file import ConfigError, section, seed_of, train_envs
 from services.common.schedule_facts import schedule_facts
-from services.learner.config import ConfigError as LearnerConfigError
 from services.learner.config import LearnerConfig
 from services.learner.presets import get_preset
 
@@ -47,9 +46,12 @@ def resolve(doc: dict[str, Any]) -> LearnerSettings:
     try:
         config = get_preset(name, section(doc, "learner"))
         config.validate()
-    except LearnerConfigError as exc:
+    except ConfigError as exc:
+        if exc.field is None:
+            raise
+        # the config knows its fields by name; the operator needs them placed in the file
         where = "[experiment].preset" if exc.field == "preset" else f"[learner].{exc.field}"
-        raise ConfigError(f"{where}: {str(exc).split(': ', 1)[-1]}") from exc
+        raise ConfigError(f"{where}: {str(exc).removeprefix(f'{exc.field}: ')}") from exc
     except (ValueError, TypeError, KeyError) as exc:
         raise ConfigError(f"[learner]: {exc}") from exc
     total = schedule_facts(doc).total_steps

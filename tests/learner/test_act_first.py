@@ -18,9 +18,10 @@ import pytest
 from protocol.keys import Keys
 from protocol.messages import Command, Frame, Message
 from services.common import statefile
+from services.common.config_file import ConfigError
 from services.common.peers import NoPeers
 from services.learner.agents import make_agent
-from services.learner.config import ConfigError, LearnerConfig
+from services.learner.config import LearnerConfig
 from services.learner.core import LearnerCore
 from services.learner.describe import describe
 from services.learner.errors import DivergenceError

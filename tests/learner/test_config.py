@@ -5,8 +5,9 @@ from pathlib import Path
 
 import pytest
 
+from services.common.config_file import ConfigError
 from services.learner.agents import AGENTS, AgentSpec
-from services.learner.config import ConfigError, LearnerConfig
+from services.learner.config import LearnerConfig
 from services.learner.describe import describe
 from services.learner.epsilon import SCHEDULES, InverseTaskDecay
 from services.learner.presets import PRESETS, get_preset

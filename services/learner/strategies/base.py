@@ -27,7 +27,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from services.learner.config import MAX_PERIOD, ConfigError, LearnerConfig, check_int
+from services.common.config_file import ConfigError
+from services.learner.config import MAX_PERIOD, LearnerConfig, check_int
 from services.learner.registry import Registry
 from services.learner.replay import Batch, PartitionedMemory, Transition
 
@@ -110,7 +111,9 @@ class EpisodicMemory(Strategy):
         check_int("memory_batch_size", config.memory_batch_size, 0, 4096)
         check_int("reference_period", config.reference_period, 1, MAX_PERIOD)
         if config.buffer_size < 3:
-            raise ConfigError("buffer_size", "GEM/A-GEM split the memory over sub-tasks: use >= 3")
+            raise ConfigError.of_field(
+                "buffer_size", "GEM/A-GEM split the memory over sub-tasks: use >= 3"
+            )
 
     def __init__(self, config: LearnerConfig, rng: np.random.Generator, td_loss: TDLoss) -> None:
         super().__init__(config, rng, td_loss)

@@ -8,7 +8,8 @@ from typing import Any
 
 import numpy as np
 
-from services.learner.config import ConfigError, LearnerConfig
+from services.common.config_file import ConfigError
+from services.learner.config import LearnerConfig
 from services.learner.replay import Batch, ReservoirBuffer, Transition
 from services.learner.strategies.base import Strategy, TDLoss, register
 
@@ -20,7 +21,7 @@ class ExperienceReplay(Strategy):
     @classmethod
     def check_config(cls, config: LearnerConfig) -> None:
         if config.buffer_size < config.batch_size:
-            raise ConfigError(
+            raise ConfigError.of_field(
                 "buffer_size",
                 f"{config.buffer_size} is smaller than batch_size {config.batch_size}",
             )

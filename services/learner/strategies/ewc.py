@@ -24,7 +24,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from services.learner.config import ConfigError, LearnerConfig, check_int, check_number
+from services.common.config_file import ConfigError
+from services.learner.config import LearnerConfig, check_int, check_number
 from services.learner.replay import Batch
 from services.learner.strategies.base import TDLoss, register
 from services.learner.strategies.er import ExperienceReplay
@@ -56,7 +57,7 @@ class OnlineEWC(ExperienceReplay):
         check_number("ewc_lambda", ewc.ewc_lambda, minimum=0)
         gamma = check_number("ewc_gamma", ewc.ewc_gamma)
         if not 0 <= gamma <= 1:
-            raise ConfigError("ewc_gamma", f"must be in [0, 1], got {gamma}")
+            raise ConfigError.of_field("ewc_gamma", f"must be in [0, 1], got {gamma}")
         check_int("ewc_samples", ewc.ewc_samples, 1, 100_000)
 
     def __init__(self, config: LearnerConfig, rng: np.random.Generator, td_loss: TDLoss) -> None:
