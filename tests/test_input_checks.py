@@ -12,6 +12,7 @@ import dataclasses
 import json
 import logging
 import math
+import re
 import socket
 import subprocess
 import sys
@@ -545,3 +546,22 @@ def test_an_oversized_track_file_is_not_read(tmp_path: Path) -> None:
         f.truncate(MAX_FILE_BYTES + 1)
     with pytest.raises(TrackError, match=r"big\.json: the file is \d+ bytes"):
         load_track(str(path))
+
+
+def test_algorithm_choices_are_the_deep_agents_of_the_registry(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    from services.learner.agents import AGENTS, AgentSpec, deep_algorithms
+    from trackshift.run.up import build_parser
+    from trackshift.tools import describe
+
+    assert deep_algorithms() == ("dqn", "double")
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["--algorithm", "qtable"])  # takes no method: not a choice
+    AGENTS.add("probe", AgentSpec(AGENTS["dqn"].make, strategies=True))
+    try:
+        assert build_parser().parse_args(["--algorithm", "probe"]).algorithm == "probe"
+        assert describe.main(["--preset", "dqn-er", "--algorithm", "probe"]) == 0
+        assert re.search(r"^  algorithm +probe$", capsys.readouterr().out, re.MULTILINE)
+    finally:
+        AGENTS.remove("probe")

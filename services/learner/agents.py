@@ -104,6 +104,12 @@ AGENTS: Registry[AgentSpec] = Registry(
 """algorithm -> how to build its agent; the values ``algorithm`` may take."""
 
 
+def deep_algorithms() -> tuple[str, ...]:
+    """The algorithms that take a replay / continual-learning method, i.e. the deep ones: what
+    a deep preset's ``algorithm`` may be switched to (the CLI's ``--algorithm``)."""
+    return tuple(name for name, spec in AGENTS.items() if spec.strategies)
+
+
 def make_agent(config: LearnerConfig, seed: int) -> Agent:
     """The agent ``config.algorithm`` names (validated first).
 

@@ -62,6 +62,7 @@ from services.common.files import atomic_write_json
 from services.common.runlock import RunDirInUse, RunLock
 from services.common.runtime import STOP_SIGNALS, ignore_stop_signals, interrupt_once
 from services.common.statefile import StateFileError
+from services.learner.agents import deep_algorithms
 from trackshift.experiment import Experiment, resolve_experiment
 from trackshift.run.monitor import Monitor, Progress
 from trackshift.run.rundir import (
@@ -115,7 +116,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--config", help="experiment file (TOML); options below override it")
     p.add_argument("--preset", help="learner preset (qtable, qtable-speedy, dqn-er, ...)")
-    p.add_argument("--algorithm", choices=("dqn", "double"), help="deep presets: DQN or double")
+    deep = deep_algorithms()
+    p.add_argument("--algorithm", choices=deep, help="switch a deep preset's algorithm")
     p.add_argument("--schedule", help="named schedule (paper, appearance, crossed, or [schedules])")
     p.add_argument("--world", help="named world: default or ideal")
     p.add_argument("--train-steps", type=int, help="training steps of every sub-task")

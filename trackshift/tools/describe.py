@@ -7,6 +7,7 @@ import sys
 from collections.abc import Sequence
 
 from services.common.config_file import ConfigError, check_document, load_document, merge
+from services.learner.agents import deep_algorithms
 from services.learner.describe import describe
 from services.learner.presets import PRESETS
 from services.learner.settings import resolve
@@ -19,7 +20,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     p.add_argument("--preset", default=None, help=f"one of: {', '.join(PRESETS)}")
     p.add_argument("--config", help="experiment file whose [learner] overrides apply")
-    p.add_argument("--algorithm", choices=("dqn", "double"), help="deep presets: DQN or double")
+    deep = deep_algorithms()
+    p.add_argument("--algorithm", choices=deep, help="switch a deep preset's algorithm")
     args = p.parse_args(None if argv is None else list(argv))
     try:
         doc = load_document(args.config) if args.config else check_document({})
