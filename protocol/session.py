@@ -175,6 +175,8 @@ def zenoh_config(
     connect: Sequence[str] = (),
     listen: Sequence[str] = (),
     config_file: str | Path | None = None,
+    default_listen: Sequence[str] = (),
+    file_mode_must_match: bool = False,
 ) -> zenoh.Config:
     """Build a Zenoh config: explicit endpoints only, multicast scouting off, gossip on.
 
@@ -182,16 +184,21 @@ def zenoh_config(
         the file sets none).
     :param connect: endpoints to connect to, e.g. ``["tcp/127.0.0.1:7447"]``; replaces the
         file's list when given.
-    :param listen: endpoints to listen on; replaces the file's list when given. With neither
-        these nor a file setting them, the session listens nowhere.
+    :param listen: endpoints to listen on; replaces the file's list when given.
     :param config_file: a zenoh json5 config loaded first (`zenoh.Config.from_file`); our
         arguments override it. Multicast scouting is turned off unless the file enables it.
-    :raises ValueError: for an unknown mode, a malformed endpoint or an unreadable config file.
+    :param default_listen: endpoints listened on when neither ``listen`` nor the file names any
+        (a service then listens nowhere; ``trackshift router`` on loopback).
+    :param file_mode_must_match: refuse a file that names a mode other than ``mode`` instead of
+        overriding it (a router started from a peer's file is a mistake, not a choice).
+    :raises ValueError: for an unknown mode, a malformed endpoint, an unreadable config file or
+        one of another mode than required.
     """
     if mode is not None and mode not in MODES:
         raise ValueError(f"--mode: {mode!r} is not one of {', '.join(MODES)}")
     connect = check_endpoints(connect, "--connect")
     listen = check_endpoints(listen, "--listen", listen=True)
+    default_listen = check_endpoints(default_listen, "--listen", listen=True)
     if config_file is not None:
         path = Path(config_file)
         if not path.is_file():
@@ -200,6 +207,11 @@ def zenoh_config(
             config = zenoh.Config.from_file(path)
         except zenoh.ZError as exc:
             raise ValueError(f"--zenoh-config: cannot load {str(path)!r}: {exc}") from None
+        file_mode = json.loads(config.get_json("mode"))
+        if file_mode_must_match and file_mode not in (None, mode):
+            raise ValueError(
+                f"--zenoh-config {path}: mode is {file_mode!r}; {mode!r} is needed here"
+            )
     else:
         config = zenoh.Config()
 
@@ -215,8 +227,10 @@ def zenoh_config(
         put("mode", "peer")
     if connect or config_file is None:
         put("connect/endpoints", connect)
-    if listen or _is_zenoh_default_listen(json.loads(config.get_json("listen/endpoints"))):
+    if listen:
         put("listen/endpoints", listen)
+    elif _is_zenoh_default_listen(json.loads(config.get_json("listen/endpoints"))):
+        put("listen/endpoints", default_listen)
     if config_file is None or json.loads(config.get_json("scouting/multicast/enabled")) is None:
         put("scouting/multicast/enabled", False)
     if config_file is None or json.loads(config.get_json("scouting/gossip/enabled")) is None:

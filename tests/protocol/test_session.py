@@ -97,6 +97,32 @@ def test_config_file_errors(tmp_path: Path) -> None:
         zenoh_config(config_file=bad)
 
 
+def test_default_listen_and_a_required_mode(tmp_path: Path) -> None:
+    loopback = ["tcp/127.0.0.1:7447"]
+    assert get(zenoh_config(mode="router", default_listen=loopback), "listen/endpoints") == loopback
+    bare = tmp_path / "bare.json5"
+    bare.write_text("{ mode: 'router' }")
+    c = zenoh_config(mode="router", config_file=bare, default_listen=loopback)
+    assert get(c, "listen/endpoints") == loopback  # the file names none
+    own = tmp_path / "own.json5"
+    own.write_text("{ mode: 'router', listen: { endpoints: ['tcp/127.0.0.1:2'] } }")
+    c = zenoh_config(mode="router", config_file=own, default_listen=loopback)
+    assert get(c, "listen/endpoints") == ["tcp/127.0.0.1:2"]  # the file's are kept
+    c = zenoh_config(mode="router", listen=["tcp/127.0.0.1:3"], default_listen=loopback)
+    assert get(c, "listen/endpoints") == ["tcp/127.0.0.1:3"]
+    with pytest.raises(ValueError, match="--listen"):
+        zenoh_config(default_listen=["127.0.0.1:7447"])
+    peer = tmp_path / "peer.json5"
+    peer.write_text("{ mode: 'peer' }")
+    assert get(zenoh_config(mode="router", config_file=peer), "mode") == "router"  # overridden
+    with pytest.raises(ValueError, match=r"peer\.json5: mode is 'peer'; 'router' is needed"):
+        zenoh_config(mode="router", config_file=peer, file_mode_must_match=True)
+    silent = tmp_path / "silent.json5"
+    silent.write_text("{ }")  # names no mode: the required one is taken
+    c = zenoh_config(mode="router", config_file=silent, file_mode_must_match=True)
+    assert get(c, "mode") == "router"
+
+
 def test_add_zenoh_args() -> None:
     parser = argparse.ArgumentParser()
     add_zenoh_args(parser)

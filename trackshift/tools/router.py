@@ -1,11 +1,10 @@
 """`trackshift router`: a Zenoh router for deployments that span several hosts or containers.
 
 The Python zenoh library runs as a router when its config says ``mode: "router"``; this module
-builds that config (loopback listener and multicast scouting off unless told otherwise), opens the
-session, logs where it listens and holds it open until SIGINT or SIGTERM, then closes it.
-
-The router's config is built here rather than with ``protocol.session.zenoh_config``: that helper
-makes peer and client configs for the services, while a router needs its own mode and defaults.
+has ``protocol.session.zenoh_config`` build that config, as for the services (multicast scouting
+off unless the file turns it on), with a router's two differences: it listens on loopback when
+told nowhere, and a file of another mode is refused. It opens the session, logs where it listens
+and holds it open until SIGINT or SIGTERM, then closes it.
 """
 
 from __future__ import annotations
@@ -20,11 +19,10 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import FrameType
-from typing import Any
 
 import zenoh
 
-from protocol.session import check_endpoints, check_listen_free
+from protocol.session import check_listen_free, zenoh_config
 from services.common.runtime import StopFlag
 
 log = logging.getLogger("trackshift.router")
@@ -49,23 +47,6 @@ class RouterSettings:
     """A Zenoh JSON5 config file (e.g. ``trackshift/zenoh/router-secure.json5``) to start from."""
 
 
-def _get(config: zenoh.Config, key: str) -> Any:
-    """One config value as a Python object (``get_json`` returns JSON text)."""
-    return json.loads(config.get_json(key))
-
-
-def _set(config: zenoh.Config, key: str, value: Any) -> None:
-    config.insert_json5(key, json.dumps(value))
-
-
-def _endpoints_unset(value: Any) -> bool:
-    # Zenoh's built-in default is a per-mode dict listening on every interface ("tcp/[::]:7447");
-    # a file that names its endpoints gives a list. Only the former is replaced by loopback.
-    return value is None or (
-        isinstance(value, dict) and value == _get(zenoh.Config(), "listen/endpoints")
-    )
-
-
 def router_config(settings: RouterSettings) -> zenoh.Config:
     """Build the router's Zenoh config.
 
@@ -75,43 +56,16 @@ def router_config(settings: RouterSettings) -> zenoh.Config:
     :raises RouterConfigError: the file is missing or malformed, names another mode, or an
         endpoint is malformed.
     """
-    if settings.config_file is not None:
-        path = settings.config_file
-        if not path.is_file():
-            raise RouterConfigError(f"--zenoh-config: no such file: {path}")
-        try:
-            config = zenoh.Config.from_file(str(path))
-        except Exception as exc:  # zenoh raises its own error type with the parser's reason
-            raise RouterConfigError(
-                f"--zenoh-config {path}: not a valid Zenoh config: {exc}"
-            ) from exc
-        mode = _get(config, "mode")
-        if mode not in (None, "router"):
-            raise RouterConfigError(
-                f"--zenoh-config {path}: mode is {mode!r}; a router needs 'router'"
-            )
-    else:
-        config = zenoh.Config()
-    _set(config, "mode", "router")
-    if _get(config, "scouting/multicast/enabled") is None:
-        # Multicast scouting would let any host on the LAN find and join the run.
-        _set(config, "scouting/multicast/enabled", False)
-    if settings.listen:
-        endpoints = list(settings.listen)
-    elif _endpoints_unset(_get(config, "listen/endpoints")):
-        endpoints = list(DEFAULT_LISTEN)
-    else:
-        endpoints = []  # keep the file's
-    if endpoints:
-        try:
-            check_endpoints(endpoints, "--listen", listen=True)
-        except ValueError as exc:
-            raise RouterConfigError(str(exc)) from None
-        try:
-            _set(config, "listen/endpoints", endpoints)
-        except Exception as exc:
-            raise RouterConfigError(f"--listen {endpoints}: {exc}") from exc
-    return config
+    try:
+        return zenoh_config(
+            mode="router",
+            listen=settings.listen,
+            config_file=settings.config_file,
+            default_listen=DEFAULT_LISTEN,
+            file_mode_must_match=True,
+        )
+    except ValueError as exc:
+        raise RouterConfigError(str(exc)) from None
 
 
 def listen_endpoints(config: zenoh.Config) -> list[str]:
@@ -119,7 +73,7 @@ def listen_endpoints(config: zenoh.Config) -> list[str]:
 
     :param config: a Zenoh config.
     """
-    value = _get(config, "listen/endpoints")
+    value = json.loads(config.get_json("listen/endpoints"))
     if isinstance(value, dict):
         value = value.get("router", [])
     return [str(v) for v in value or []]
