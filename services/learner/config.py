@@ -6,13 +6,13 @@ Presets (``presets.py``) are instances of this class; every field can be overrid
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections.abc import Collection, Mapping
 from dataclasses import dataclass, fields
 from typing import TYPE_CHECKING, Any
 
 from services.common.config_file import ConfigError
 from services.learner.agents import AGENTS
+from services.learner.checks import MAX_PERIOD, check_int, check_number
 from services.learner.epsilon import SCHEDULES
 from services.policy.observation import MAX_FRAME_STACK
 
@@ -23,8 +23,6 @@ QTABLE_UPDATES = ("watkins", "speedy")
 SPEEDY_ALPHAS = ("constant", "azar")
 
 
-MAX_PERIOD = 10**9
-"""Largest period in steps (target copies, snapshots, checkpoints, re-scoring, references)."""
 INT_RANGES: dict[str, tuple[int, int]] = {
     "n_bins": (1, 10_000),
     "batch_size": (1, 4096),
@@ -208,28 +206,6 @@ class LearnerConfig:
             if key not in declared:
                 raise ConfigError.of_field(key, f"not a setting of method {self.method!r}")
         strategy.check_config(self)
-
-
-def check_number(name: str, value: Any, minimum: float | None = None) -> float:
-    """``value`` of field ``name``, checked to be a finite number >= ``minimum``.
-
-    :raises ConfigError: naming ``name``.
-    """
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise ConfigError.of_field(name, f"must be a finite number, got {value!r}")
-    if minimum is not None and value < minimum:
-        raise ConfigError.of_field(name, f"must be >= {minimum}, got {value}")
-    return float(value)
-
-
-def check_int(name: str, value: Any, low: int, high: int) -> int:
-    """``value`` of field ``name``, checked to be an integer in low..high.
-
-    :raises ConfigError: naming ``name``.
-    """
-    if not isinstance(value, int) or isinstance(value, bool) or not low <= value <= high:
-        raise ConfigError.of_field(name, f"must be an integer in {low}..{high}, got {value!r}")
-    return value
 
 
 def _strategies() -> Mapping[str, type[Strategy]]:

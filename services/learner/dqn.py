@@ -23,7 +23,7 @@ import copy
 import math
 from collections import deque
 from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
@@ -31,7 +31,6 @@ import torch.nn.functional as F
 from torch import nn
 
 from protocol.actions import N_ACTIONS
-from services.learner.config import LearnerConfig
 from services.learner.epsilon import make_schedule
 from services.learner.errors import DivergenceError
 from services.learner.replay import Batch, Transition, TransitionStore
@@ -42,6 +41,9 @@ from services.learner.training_network import conv_backend, make_network
 from services.policy.greedy import greedy_action
 from services.policy.observation import FrameStack, Observation
 from services.policy.snapshot import SNAPSHOT_FORMAT, PolicyData, pack_weights
+
+if TYPE_CHECKING:  # annotations only: the config imports the registries
+    from services.learner.config import LearnerConfig
 
 
 def td_targets(

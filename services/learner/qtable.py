@@ -16,18 +16,20 @@ from __future__ import annotations
 
 from collections import deque
 from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from protocol.actions import N_ACTIONS
-from services.learner.config import LearnerConfig
 from services.learner.epsilon import make_schedule
 from services.learner.resume import check_resume
 from services.learner.rng import generator_state, set_generator_state
 from services.policy.greedy import greedy_action
 from services.policy.observation import DeviationBins, Observation
 from services.policy.snapshot import SNAPSHOT_FORMAT, PolicyData, pack_weights
+
+if TYPE_CHECKING:  # annotations only: the config imports the registries
+    from services.learner.config import LearnerConfig
 
 
 class QTableAgent:

@@ -21,16 +21,19 @@ onsets. A method is one file in this package defining a :class:`Strategy` subcla
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any, ClassVar, TypeVar
+from typing import TYPE_CHECKING, Any, ClassVar, TypeVar
 
 import numpy as np
 import torch
 from torch import nn
 
 from services.common.config_file import ConfigError
-from services.learner.config import MAX_PERIOD, LearnerConfig, check_int
+from services.learner.checks import MAX_PERIOD, check_int
 from services.learner.registry import Registry
 from services.learner.replay import Batch, PartitionedMemory, Transition
+
+if TYPE_CHECKING:  # annotations only: the config imports the registries
+    from services.learner.config import LearnerConfig
 
 TDLoss = Callable[[Batch], torch.Tensor]
 """Per-sample TD losses (B,) of a batch under the agent's current networks, differentiable with

@@ -4,14 +4,16 @@ buffer first, so it can be drawn)."""
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from services.common.config_file import ConfigError
-from services.learner.config import LearnerConfig
 from services.learner.replay import Batch, ReservoirBuffer, Transition
 from services.learner.strategies.base import Strategy, TDLoss, register
+
+if TYPE_CHECKING:  # annotations only: the config imports the registries
+    from services.learner.config import LearnerConfig
 
 
 @register("er")

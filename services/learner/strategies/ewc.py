@@ -18,18 +18,21 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
 from torch import nn
 
 from services.common.config_file import ConfigError
-from services.learner.config import LearnerConfig, check_int, check_number
+from services.learner.checks import check_int, check_number
 from services.learner.replay import Batch
 from services.learner.strategies.base import TDLoss, register
 from services.learner.strategies.er import ExperienceReplay
 from services.learner.strategies.grads import loss_gradient, parameters
+
+if TYPE_CHECKING:  # annotations only: the config imports the registries
+    from services.learner.config import LearnerConfig
 
 
 @dataclass(frozen=True)

@@ -15,14 +15,19 @@ i.e. it also pulls the step toward the memories' gradients.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 import quadprog
 import torch
 from torch import nn
 
-from services.learner.config import LearnerConfig, check_number
+from services.learner.checks import check_number
 from services.learner.strategies.base import EpisodicMemory, register
 from services.learner.strategies.grads import get_flat_grad, loss_gradient, set_flat_grad
+
+if TYPE_CHECKING:  # annotations only: the config imports the registries
+    from services.learner.config import LearnerConfig
 
 
 def project_gem(

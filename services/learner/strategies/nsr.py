@@ -11,14 +11,17 @@ buffer.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
 
-from services.learner.config import MAX_PERIOD, LearnerConfig, check_int, check_number
+from services.learner.checks import MAX_PERIOD, check_int, check_number
 from services.learner.replay import Batch, Transition, TransitionStore
 from services.learner.strategies.base import Strategy, TDLoss, register
+
+if TYPE_CHECKING:  # annotations only: the config imports the registries
+    from services.learner.config import LearnerConfig
 
 
 @register("nsr")
