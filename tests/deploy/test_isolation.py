@@ -25,6 +25,7 @@ import zenoh
 from protocol.keys import Keys
 from protocol.session import zenoh_config
 from tests.deploy.helpers import REPO, free_port, router_process
+from tests.integration.conftest import up_here
 
 SERVICES = ("simulator", "learner", "evaluator")
 
@@ -139,12 +140,14 @@ class Spy:
 def test_two_runs_on_one_router_do_not_see_each_other(tmp_path: Path) -> None:
     procs: list[subprocess.Popen[bytes]] = []
     try:
-        # A alone first, through its own router: the reference figures for seed 1.
-        solo_ep = f"tcp/127.0.0.1:{free_port()}"
-        with router_process(["--listen", solo_ep]):
-            solo = start_run(tmp_path, "solo", RUN_A, SEED_A, solo_ep)
-            procs += solo.values()
-            wait_run(tmp_path, "solo", solo)
+        # A alone first, in process: the reference figures for seed 1 (the same cores as over
+        # Zenoh, tests/integration/test_transports.py).
+        (tmp_path / "solo").mkdir()
+        config = tmp_path / "solo" / "exp.toml"
+        config.write_text(EXPERIMENT.format(run_id=RUN_A, seed=SEED_A))
+        solo = up_here("--config", str(config), "--run-dir", str(tmp_path / "solo" / "run"),
+                       "--transport", "inproc", "--quiet")  # fmt: skip
+        assert solo.returncode == 0, solo.stderr[-3000:]
 
         shared_ep = f"tcp/127.0.0.1:{free_port()}"
         spy = Spy(RUN_B)

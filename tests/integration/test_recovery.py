@@ -48,8 +48,9 @@ def training_step(log: Path) -> int:
 def test_sigkilled_services_resume_and_results_equal_a_clean_run(tmp_path, victims) -> None:
     cfg = tmp_path / "exp.toml"
     cfg.write_text(CONFIG)
+    # The reference in process: the same cores as over Zenoh (tests/integration/test_transports.py).
     clean = run_cli("up", "--config", str(cfg), *ARGS, "--run-dir", str(tmp_path / "clean"),
-                    "--quiet")  # fmt: skip
+                    "--quiet", "--transport", "inproc")  # fmt: skip
     assert clean.returncode == 0, clean.stderr[-3000:]
 
     run_dir = tmp_path / "faulty"
