@@ -42,7 +42,7 @@ from services.evaluator.consistency import (
     check_announce,
     check_event,
     snapshot_fits_cell,
-    snapshot_matches,
+    snapshot_problem,
 )
 from services.evaluator.jobs import EvalJob
 from services.evaluator.metrics import EpisodeTracker, episodes_csv
@@ -245,11 +245,12 @@ class EvaluatorCore:
                              problem)  # fmt: skip
             return
         snap = self.peers.snapshot(ann.version)
-        if snap is None or not snapshot_matches(ann, snap):
+        problem = "no snapshot" if snap is None else snapshot_problem(ann, snap)
+        if snap is None or problem is not None:
             self.rejects.reject(key, "announce_unverified" if snap is None
                                 else "snapshot_mismatch")  # fmt: skip
             self.log.warning("announcement of v%d (%s) refused: %s", ann.version, ann.reason,
-                             "no snapshot" if snap is None else "its snapshot differs")  # fmt: skip
+                             problem)  # fmt: skip
             return
         self.announced[ann.version] = ann
         self.snapshot_cache[ann.version] = snap
