@@ -33,6 +33,11 @@ from typing import Any, Final
 
 import zenoh
 
+from protocol.codec import encode
+from protocol.keys import Keys
+from protocol.messages import Message
+from protocol.routes import key_of
+
 MODES: Final[tuple[str, ...]] = ("peer", "client", "router")
 """Zenoh session modes."""
 
@@ -382,3 +387,26 @@ def open_session(config: zenoh.Config, retries: int = 20, backoff: float = 0.1) 
             time.sleep(delay)
             delay = min(2.0, delay * 2)
     raise AssertionError("unreachable")
+
+
+class Publishers:
+    """Puts messages on their keys (`protocol.routes.key_of`) through one reliable publisher per
+    key, declared on first use: how a node sends what its core emits.
+
+    :param session: an open session (closed by the caller, which undeclares nothing: the
+        publishers go with the session).
+    :param keys: the run's keys.
+    """
+
+    def __init__(self, session: zenoh.Session, keys: Keys) -> None:
+        self.session = session
+        self.keys = keys
+        self.pubs: dict[str, zenoh.Publisher] = {}
+
+    def put(self, msg: Message) -> None:
+        """Encode ``msg`` and put it on its key."""
+        key = key_of(self.keys, msg)
+        pub = self.pubs.get(key)
+        if pub is None:
+            pub = self.pubs[key] = publisher(self.session, key)
+        pub.put(encode(msg))

@@ -16,11 +16,10 @@ from typing import Any
 
 import zenoh
 
-from protocol.codec import RejectCounter, encode, try_decode, try_parse
+from protocol.codec import RejectCounter, try_decode, try_parse
 from protocol.keys import Keys
-from protocol.messages import Frame, Message, RunDone
-from protocol.routes import key_of
-from protocol.session import publisher
+from protocol.messages import Frame, RunDone
+from protocol.session import Publishers
 from services.common.config_file import CHECKPOINT_EVERY
 from services.common.ordering import digest_of
 from services.common.runtime import StopFlag, run_service
@@ -57,26 +56,18 @@ class LearnerNode:
         self.keys = keys
         self.log = log
         self.inbox: queue.Queue[tuple[str, Any]] = queue.Queue()
-        self.pubs: dict[str, zenoh.Publisher] = {}
+        self.out = Publishers(session, keys)
         rejects = RejectCounter()
         self.core = LearnerCore(
             keys,
             settings,
             run_dir,
             log,
-            self.put,
+            self.out.put,
             ZenohPeers(session, keys, rejects, control_timeout=REPLAY_TIMEOUT_S),
             checkpoint_every,
             rejects=rejects,
         )
-
-    def put(self, msg: Message) -> None:
-        """Publish what the core emits, on its key (one publisher per key)."""
-        key = key_of(self.keys, msg)
-        pub = self.pubs.get(key)
-        if pub is None:
-            pub = self.pubs[key] = publisher(self.session, key)
-        pub.put(encode(msg))
 
     def run(self, stop: StopFlag) -> int:
         k, core = self.keys, self.core
@@ -116,7 +107,7 @@ class LearnerNode:
                 self._dispatch(kind, payload)
                 now = time.monotonic()
                 if now - t_stats >= STATS_PERIOD_S:
-                    self.put(core.stats((core.step - steps_at_stats) / (now - t_stats)))
+                    self.out.put(core.stats((core.step - steps_at_stats) / (now - t_stats)))
                     t_stats, steps_at_stats = now, core.step
         except DivergenceError as exc:
             # Keep the last good checkpoint: the diverged state is not written anywhere.

@@ -26,9 +26,8 @@ import zenoh
 from protocol.actions import CONTROL_PERIOD
 from protocol.codec import encode, try_decode, try_parse
 from protocol.keys import Keys
-from protocol.messages import Command, EnvControl, EnvControlReply, Message, RunDone
-from protocol.routes import key_of
-from protocol.session import publisher
+from protocol.messages import Command, EnvControl, EnvControlReply, RunDone
+from protocol.session import Publishers
 from services.common.runtime import run_service
 from services.simulator.core import WAIT_FOR, SimulatorCore
 from services.simulator.runner import Message as EnvMessage
@@ -73,15 +72,8 @@ class SimulatorNode:
         self.keys = keys
         self.log = log
         self.inbox: queue.Queue[tuple[str, Any, Any]] = queue.Queue()
-        self.pubs: dict[str, zenoh.Publisher] = {}
-        self.core = SimulatorCore(keys, settings, run_dir, log, self._emit, wait_for=wait_for)
-
-    def _emit(self, msg: Message) -> None:
-        key = key_of(self.keys, msg)
-        pub = self.pubs.get(key)
-        if pub is None:
-            pub = self.pubs[key] = publisher(self.session, key)
-        pub.put(encode(msg))
+        self.out = Publishers(session, keys)
+        self.core = SimulatorCore(keys, settings, run_dir, log, self.out.put, wait_for=wait_for)
 
     def run(self, stop: Any) -> int:
         core, k = self.core, self.keys
@@ -210,7 +202,7 @@ class SimulatorNode:
             self.log.warning("control reply not sent: %s", exc)
         query.drop()
         for msg in after:
-            self._emit(msg)
+            self.out.put(msg)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
