@@ -7,6 +7,7 @@ import json
 import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from services.evaluator.transfer import transfer_metrics
@@ -241,3 +242,28 @@ def test_running_mean_is_causal() -> None:
 
     assert running_mean([1.0, 2.0, 3.0, 4.0], window=2).tolist() == [1.0, 1.5, 2.5, 3.5]
     assert running_mean([]).size == 0
+
+
+def test_the_interval_table_compares_each_preset_with_dqn_er(tmp_path: Path) -> None:
+    root = tmp_path / "runs"
+    shift = {"dqn-er": 0.0, "dqn-agem": 0.05}  # A-GEM's final row is higher in every run
+    for preset, up in shift.items():
+        for seed in (1, 2, 3):
+            grid = [row[:] for row in MATRIX]
+            grid[3] = [v + up + 0.01 * seed for v in grid[3]]  # the final row varies by seed
+            write_run(root / preset / f"seed{seed}", results_doc(
+                preset, seed, [300, 200, 100], [40, 30, 20], schema=2, matrix=grid))  # fmt: skip
+    out = tmp_path / "report"
+    make_report([root], out, figures=False)
+    md = (out / "tables.md").read_text()
+    assert "### Over runs: interquartile mean [95% interval]" in md
+    final = {p: [transfer_metrics(g)["final_average"] for g in (
+        [[*MATRIX[:3], [v + up + 0.01 * s for v in MATRIX[3]]] for s in (1, 2, 3)])]
+        for p, up in shift.items()}  # fmt: skip
+    # Three runs: the IQM cuts nothing, so it is the mean; A-GEM's every run beats dqn-er's.
+    section = md.split("### Over runs")[1].split("###")[0].splitlines()
+    agem = next(line for line in section if line.startswith("| dqn-agem | 3 |"))
+    assert f"{np.mean(final['dqn-agem']):.4f} [" in agem
+    assert "| 1.00 [1.00, 1.00] |" in agem
+    er = next(line for line in section if line.startswith("| dqn-er | 3 |"))
+    assert f"{np.mean(final['dqn-er']):.4f} [" in er and er.count("–") == 2

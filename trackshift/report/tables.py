@@ -20,6 +20,7 @@ import numpy as np
 
 from services.evaluator.transfer import transfer_metrics
 from trackshift.report.convergence import HOLD_STEPS, PhaseHold, run_holds
+from trackshift.report.intervals import bootstrap, iqm, probability_of_improvement
 from trackshift.report.runs import Run, Skipped
 
 PARTS = (("history", "history"), ("last_policy", "last policy"))
@@ -294,6 +295,7 @@ def markdown(
                 rows.append(row)
             out += _md_table(head, rows)
         out += _transfer_section(members, cols)
+        out += _interval_section(members)
         out += _convergence_section(members, cols)
     out += ["", "## Runs", ""]
     rows = []
@@ -374,6 +376,64 @@ def _convergence_section(members: Sequence[Group], cols: list[str]) -> list[str]
     out += _md_table(head, rows)
     out += ["", "Runs without episodes.csv are left out (`runs` counts those that have it)."]
     return out
+
+
+BASELINE = "dqn-er"
+"""The preset the other presets' probability of improvement is against (DQN + ER)."""
+INTERVAL_SCORES = (
+    ("final_average", "final average", 1.0),
+    ("mean_forgetting", "mean forgetting", -1.0),
+)
+"""Run scores the interval table reports: key in the transfer metrics, title, and the sign
+that makes higher better (less forgetting improves)."""
+
+
+def _interval_section(members: Sequence[Group]) -> list[str]:
+    """IQM over runs with a 95% stratified-bootstrap interval of each run score, and the
+    probability that a preset improves on :data:`BASELINE` (trackshift/report/intervals.py)."""
+    scores = {
+        g.label: {k: [t[k] for t in g.transfer_runs()] for k, _, _ in INTERVAL_SCORES}
+        for g in members
+    }
+    if not any(v for s in scores.values() for v in s.values()):
+        return []
+    base = next((g.label for g in members if g.preset == BASELINE), None)
+    out = ["", "### Over runs: interquartile mean [95% interval]", ""]
+    out.append(
+        "IQM of the runs' scores with a 95% percentile interval from 2,000 bootstrap resamples "
+        "of the runs (seeded; Agarwal et al. 2021)"
+        + (
+            f"; P(improves on {base}): the probability that a run of the preset scores better "
+            f"than a run of {base} (less forgetting is better), with its interval."
+            if base is not None
+            else "."
+        )
+    )
+    out.append("")
+    head = ["preset", "runs"]
+    for _, title, _ in INTERVAL_SCORES:
+        head.append(f"{title} IQM")
+        if base is not None:
+            head.append(f"{title} P(improves on {base})")
+    rows = []
+    for g in members:
+        s = scores[g.label]
+        row = [g.label, str(len(s[INTERVAL_SCORES[0][0]]))]
+        for key, _, sign in INTERVAL_SCORES:
+            values = s[key]
+            row.append(bootstrap(iqm, values).text(4) if values else "–")
+            if base is None:
+                continue
+            theirs = scores[base][key]
+            if g.label == base or not values or not theirs:
+                row.append("–")
+            else:
+                mine = [sign * v for v in values]
+                row.append(
+                    bootstrap(probability_of_improvement, mine, [sign * v for v in theirs]).text(2)
+                )
+        rows.append(row)
+    return out + _md_table(head, rows)
 
 
 def _transfer_section(members: Sequence[Group], cols: list[str]) -> list[str]:
