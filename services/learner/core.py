@@ -160,10 +160,10 @@ class LearnerCore:
             self._snapshot("initial")
         return resumed
 
-    def close(self, *, diverged: bool = False) -> None:
-        """The end of this invocation: a last checkpoint (never of a diverged or half-learned
-        step) and the stats file."""
-        if not diverged and not self.mid_step:
+    def close(self) -> None:
+        """The end of this invocation: a last checkpoint (never of a half-learned step, which a
+        diverged one always is: ``learn`` raised before it counted) and the stats file."""
+        if not self.mid_step:
             self._checkpoint()
         if not self.single:
             self.log.info("%d envs: %d steps, %d held actions", len(self.envs), self.step,

@@ -95,7 +95,6 @@ class LearnerNode:
         # The first stats go out with the first frame: a watchdog then knows training began.
         t_stats = time.monotonic() - STATS_PERIOD_S
         steps_at_stats = 0
-        diverged = False
         try:
             while not stop.is_set() and not core.done:
                 try:
@@ -110,12 +109,11 @@ class LearnerNode:
                     self.out.put(core.stats((core.step - steps_at_stats) / (now - t_stats)))
                     t_stats, steps_at_stats = now, core.step
         except DivergenceError as exc:
-            # Keep the last good checkpoint: the diverged state is not written anywhere.
-            diverged = True
+            # Keep the last good checkpoint: close() writes no half-learned (diverged) step.
             self.log.error("training diverged at step %d: %s; run stopped", core.step, exc)
             return 3
         finally:
-            core.close(diverged=diverged)
+            core.close()
             token.undeclare()
             queryable.undeclare()
             for s in subs:

@@ -284,6 +284,8 @@ def test_divergence_with_act_first_keeps_the_last_good_checkpoint(tmp_path, monk
     assert sink.sent[-1].frame_seq == frames[i].seq  # acted, then diverged
     assert node.mid_step  # so close() writes no final checkpoint either
     assert path.read_bytes() == good
+    node.close()  # the end of the run, as the node and the in-process runner end it
+    assert path.read_bytes() == good
     assert statefile.load(path, "learner")["driver"]["step"] % 5 == 0
 
 

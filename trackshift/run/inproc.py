@@ -176,7 +176,7 @@ class InProcessRun:
                         "refused its input: see the log)"
                     )
         finally:
-            learner.close(diverged=learner.mid_step)
+            learner.close()
             sim.write_stats()
             if evaluator is not None:
                 evaluator.close()
