@@ -164,17 +164,20 @@ class InProcessRun:
                         self._route(self.queue.popleft())
                     return self.results_path
                 retry_at = evaluator.start_next()
-                if retry_at is not None:  # a refused env: the simulator core said why (log)
-                    refusals += 1
-                    if refusals > MAX_REFUSALS:
-                        raise InProcessError(f"the simulator refused {refusals} evaluation "
-                                             "envs in a row (see the log)")  # fmt: skip
-                    time.sleep(max(0.0, retry_at - self.clock()))
-                elif not self.queue:
-                    raise InProcessError(
-                        "nothing left to do and the evaluation is not complete (a core "
-                        "refused its input: see the log)"
-                    )
+                if retry_at is None:
+                    refusals = 0  # counted in a row
+                    if not self.queue:
+                        raise InProcessError(
+                            "nothing left to do and the evaluation is not complete (a core "
+                            "refused its input: see the log)"
+                        )
+                    continue
+                # A refused env: the simulator core said why (log).
+                refusals += 1
+                if refusals > MAX_REFUSALS:
+                    raise InProcessError(f"the simulator refused {refusals} evaluation "
+                                         "envs in a row (see the log)")  # fmt: skip
+                time.sleep(max(0.0, retry_at - self.clock()))
         finally:
             learner.close()
             sim.write_stats()
