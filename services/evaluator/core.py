@@ -78,6 +78,7 @@ class EvaluatorCore:
     :param peers: asks the simulator (env open, close, replay) and the learner (snapshots).
     :param clock: seconds, for the timing figures only (its origin does not matter).
     :param checkpoint_every: training steps between state files.
+    :param rejects: where refused input is counted (shared with the node's decoding and peers).
     """
 
     def __init__(
@@ -90,6 +91,7 @@ class EvaluatorCore:
         peers: Peers,
         clock: Callable[[], float] = time.perf_counter,
         checkpoint_every: int = CHECKPOINT_EVERY,
+        rejects: RejectCounter | None = None,
     ) -> None:
         self.keys = keys
         self.settings = settings
@@ -99,7 +101,7 @@ class EvaluatorCore:
         self.peers = peers
         self.clock = clock
         self.checkpoint_every = checkpoint_every
-        self.rejects = RejectCounter()
+        self.rejects = rejects if rejects is not None else RejectCounter()
         """Messages refused, per reason (the node counts its decoding and key errors here)."""
         self.subtasks: dict[int, SubtaskResult] = {}
         self.schedule_count: int | None = None

@@ -65,11 +65,11 @@ class EvaluatorNode:
         self.done_pub: zenoh.Publisher | None = None
         # One evaluation runs at a time: the publisher of its env's commands, by key.
         self.cmd_pub: tuple[str, zenoh.Publisher] | None = None
-        peers = ZenohPeers(session, keys, RejectCounter())
+        rejects = RejectCounter()  # malformed answers count with the core's rejections
         self.core = EvaluatorCore(
-            keys, settings, run_dir, log, self._emit, peers, checkpoint_every=checkpoint_every
-        )
-        peers.rejects = self.core.rejects  # malformed answers count with the core's rejections
+            keys, settings, run_dir, log, self._emit, ZenohPeers(session, keys, rejects),
+            checkpoint_every=checkpoint_every, rejects=rejects,
+        )  # fmt: skip
 
     def run(self, stop: Any) -> int:
         k = self.keys
