@@ -36,11 +36,12 @@ not restarted (the run fails), and a partial run directory of it is refused unle
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import signal
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -266,6 +267,8 @@ def prepare(args: argparse.Namespace) -> Plan | int:
         _check_listen(args.listen)
         doc = experiment_document(args)
         exp = resolve_experiment(doc)
+        if args.transport == "inproc" and exp.sim.realtime:
+            raise ConfigError("--transport inproc runs lockstep only (realtime = false)")
         stall_s = (
             float(args.stall_timeout) if args.stall_timeout is not None else stall_timeout(doc)
         )
@@ -278,9 +281,7 @@ def prepare(args: argparse.Namespace) -> Plan | int:
         elif results_path.exists():
             # Complete: only read (a finished run may well be read-only), so no lock either.
             print(f"trackshift up: the run in {run_dir} is already complete", file=sys.stderr)
-            from services.evaluator.results import results_table
-
-            print(results_table(json.loads(results_path.read_text())))
+            print_results(results_path, path=False)
             return 0
         # Held until `up` ends: a second `up` here would resume the same checkpoints and
         # interleave the action log with ours.
@@ -329,42 +330,24 @@ def in_process(args: argparse.Namespace, exp: Experiment, run_dir: Path) -> int:
     from services.common.config_file import checkpoint_every
     from trackshift.run.inproc import run_in_process
 
-    if exp.sim.realtime:
-        print("trackshift up: --transport inproc runs lockstep only (realtime = false)",
-              file=sys.stderr)  # fmt: skip
-        return 2
-    run_dir.mkdir(parents=True, exist_ok=True)
-    atomic_write_json(run_dir / CONFIG, exp.document)
+    write_config(run_dir, exp)
     say = sayer(args.quiet)
     say(f"run {exp.run_id} in process: preset {exp.learner.preset}, seed {exp.sim.seed}, "
         f"dir {run_dir}")  # fmt: skip
-    previous = {sig: signal.getsignal(sig) for sig in STOP_SIGNALS}
-    try:
-        for sig in STOP_SIGNALS:
-            signal.signal(sig, interrupt_once)
+    with stop_signals_interrupt():
         code = run_in_process(
             exp, run_dir, checkpoint_every(exp.document), say, log_path(run_dir, "inproc")
         )
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
-    if code != 0:
-        return code
-    from services.evaluator.results import results_table
-
-    results_path = run_dir / RESULTS
-    print(results_table(json.loads(results_path.read_text())))
-    print(f"results: {results_path}")
-    return 0
+    if code == 0:
+        print_results(run_dir / RESULTS)
+    return code
 
 
 def supervise(args: argparse.Namespace, exp: Experiment, run_dir: Path, stall_s: float) -> int:
     """Start the services, restart those that stop before the run ended, stop a stalled run,
     report; the exit code."""
     results_path = run_dir / RESULTS
-    run_dir.mkdir(parents=True, exist_ok=True)
-    config_path = run_dir / CONFIG
-    atomic_write_json(config_path, exp.document)
+    config_path = write_config(run_dir, exp)
     names = service_names(exp.sim.sim_processes)
     cmds, monitor_eps = service_commands(config_path, run_dir, args.listen, exp.sim.sim_processes)
     services = [Child(n, cmds[n], log_path(run_dir, n)) for n in names]
@@ -381,92 +364,88 @@ def supervise(args: argparse.Namespace, exp: Experiment, run_dir: Path, stall_s:
     # And SIGINT always: a shell's background job (`... &`) inherits SIGINT ignored, which would
     # make `up` deaf to the SIGINT a sweep stops it with (it would be killed after the grace).
     # Once: the signals after the first are ignored while the services stop.
-    previous = {sig: signal.getsignal(sig) for sig in STOP_SIGNALS}
     monitor: Monitor | None = None
     progress = Progress(subtask_count=len(exp.sim.schedule.subtasks))
     watchdog = Watchdog(stall_s)
-    try:
-        for sig in STOP_SIGNALS:
-            signal.signal(sig, interrupt_once)
-        for svc in services:
-            svc.start()
-        monitor = Monitor(exp.run_id, monitor_eps)
-        last_print = 0.0
-        grace_end = float("inf")
-        disk: tuple[Any, ...] = ()
-        disk_at = -float("inf")
-        while True:
-            monitor.drain(progress)
-            run_over = results_path.exists()
+    with stop_signals_interrupt():
+        try:
             for svc in services:
-                code = svc.proc.poll() if svc.proc is not None else None
-                if code is None or code in FATAL_EXITS or svc.name in early:
-                    continue
-                # Like compose's restart policy "on-failure": a crash restarts the service,
-                # which resumes from its checkpoint; a config error or a diverged network
-                # (FATAL_EXITS) would only fail again, so it is not retried. A clean exit
-                # before the results exist (a stray SIGTERM) leaves the others waiting for
-                # it forever: the same as a crash. (results.json is written before the
-                # evaluator says "done", so looking after the exit tells the two apart.)
-                if code == 0 and results_path.exists():
-                    continue
-                if run_over:
-                    continue
-                if svc.restarts >= restarts:
-                    if code == 0:
-                        early.add(svc.name)
-                    continue
-                svc.restarts += 1
-                # Always shown, --quiet or not: a crash is news even when it is mended.
-                how = "exit 0 before the run ended" if code == 0 else describe_exit(code)
-                print(
-                    f"trackshift up: the {svc.name} stopped ({how}); "
-                    f"restarting it ({svc.restarts}/{restarts})",
-                    file=sys.stderr,
-                    flush=True,
-                )
-                svc.stop()
                 svc.start()
-            codes = {s.name: s.proc.poll() for s in services if s.proc is not None}
-            failed = [n for n, c in codes.items() if c not in (None, 0) or n in early]
-            if run_over and codes.get("evaluator") == 0:
-                # The evaluator wrote the results and said so: a service that died after
-                # that lost nothing, and one still running gets a moment to exit by itself.
-                failed = []
-                if all(c is not None for c in codes.values()) or time.monotonic() > grace_end:
+            monitor = Monitor(exp.run_id, monitor_eps)
+            last_print = 0.0
+            grace_end = float("inf")
+            disk: tuple[Any, ...] = ()
+            disk_at = -float("inf")
+            while True:
+                monitor.drain(progress)
+                run_over = results_path.exists()
+                for svc in services:
+                    code = svc.proc.poll() if svc.proc is not None else None
+                    if code is None or code in FATAL_EXITS or svc.name in early:
+                        continue
+                    # Like compose's restart policy "on-failure": a crash restarts the service,
+                    # which resumes from its checkpoint; a config error or a diverged network
+                    # (FATAL_EXITS) would only fail again, so it is not retried. A clean exit
+                    # before the results exist (a stray SIGTERM) leaves the others waiting for
+                    # it forever: the same as a crash. (results.json is written before the
+                    # evaluator says "done", so looking after the exit tells the two apart.)
+                    if code == 0 and results_path.exists():
+                        continue
+                    if run_over:
+                        continue
+                    if svc.restarts >= restarts:
+                        if code == 0:
+                            early.add(svc.name)
+                        continue
+                    svc.restarts += 1
+                    # Always shown, --quiet or not: a crash is news even when it is mended.
+                    how = "exit 0 before the run ended" if code == 0 else describe_exit(code)
+                    print(
+                        f"trackshift up: the {svc.name} stopped ({how}); "
+                        f"restarting it ({svc.restarts}/{restarts})",
+                        file=sys.stderr,
+                        flush=True,
+                    )
+                    svc.stop()
+                    svc.start()
+                codes = {s.name: s.proc.poll() for s in services if s.proc is not None}
+                failed = [n for n, c in codes.items() if c not in (None, 0) or n in early]
+                if run_over and codes.get("evaluator") == 0:
+                    # The evaluator wrote the results and said so: a service that died after
+                    # that lost nothing, and one still running gets a moment to exit by itself.
+                    failed = []
+                    if all(c is not None for c in codes.values()) or time.monotonic() > grace_end:
+                        break
+                    if grace_end == float("inf"):
+                        grace_end = time.monotonic() + 10.0
+                    time.sleep(0.1)
+                    continue
+                if failed or all(c == 0 for c in codes.values()):
                     break
-                if grace_end == float("inf"):
-                    grace_end = time.monotonic() + 10.0
+                now = time.monotonic()
+                if now - disk_at >= DISK_POLL_S:
+                    disk, disk_at = disk_signature(run_dir), now
+                restarted = sum(s.restarts for s in services)
+                watchdog.observe((progress.signature(), disk, restarted))
+                if watchdog.stalled():
+                    stall = stall_message(progress, total_steps, stall_s, run_dir, now)
+                    break
+                if now - last_print >= 1.0:
+                    say(progress.line())
+                    last_print = now
                 time.sleep(0.1)
-                continue
-            if failed or all(c == 0 for c in codes.values()):
-                break
-            now = time.monotonic()
-            if now - disk_at >= DISK_POLL_S:
-                disk, disk_at = disk_signature(run_dir), now
-            restarted = sum(s.restarts for s in services)
-            watchdog.observe((progress.signature(), disk, restarted))
-            if watchdog.stalled():
-                stall = stall_message(progress, total_steps, stall_s, run_dir, now)
-                break
-            if now - last_print >= 1.0:
-                say(progress.line())
-                last_print = now
-            time.sleep(0.1)
-    except KeyboardInterrupt:
-        interrupted = True
-        say("interrupted: stopping the services")
-    finally:
-        # A second signal must not cut the stop short (the services would lose their last
-        # checkpoint and keep the run directory): from here on they are only ignored.
-        for sig in STOP_SIGNALS:
-            signal.signal(sig, ignore_stop_signals)
-        if monitor is not None:
-            monitor.close()
-        for svc in reversed(services):
-            svc.stop()
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+        except KeyboardInterrupt:
+            interrupted = True
+            say("interrupted: stopping the services")
+        finally:
+            # A second signal must not cut the stop short (the services would lose their last
+            # checkpoint and keep the run directory): from here on they are only ignored.
+            for sig in STOP_SIGNALS:
+                signal.signal(sig, ignore_stop_signals)
+            if monitor is not None:
+                monitor.close()
+            for svc in reversed(services):
+                svc.stop()
     if stall:
         print(stall, file=sys.stderr)
         return 1
@@ -491,13 +470,42 @@ def supervise(args: argparse.Namespace, exp: Experiment, run_dir: Path, stall_s:
         # A service that refused its config or its state file: the run cannot go on as it is.
         refused = any(s.proc.returncode == 2 for s in services if s.name in failed and s.proc)
         return 2 if refused else 1
-    from services.evaluator.results import results_table
-
-    print(results_table(json.loads(results_path.read_text())))
-    print(f"results: {results_path}")
+    print_results(results_path)
     for line in _service_report(run_dir, services):
         print(line)
     return 0
+
+
+def write_config(run_dir: Path, exp: Experiment) -> Path:
+    """The run directory made and the resolved experiment written in it (``config.json``, what
+    a resume compares with); its path."""
+    run_dir.mkdir(parents=True, exist_ok=True)
+    path = run_dir / CONFIG
+    atomic_write_json(path, exp.document)
+    return path
+
+
+@contextlib.contextmanager
+def stop_signals_interrupt() -> Iterator[None]:
+    """SIGINT and SIGTERM raise KeyboardInterrupt once (`interrupt_once`) inside the block; the
+    handlers before it are put back after it."""
+    previous = {sig: signal.getsignal(sig) for sig in STOP_SIGNALS}
+    try:
+        for sig in STOP_SIGNALS:
+            signal.signal(sig, interrupt_once)
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+def print_results(results_path: Path, *, path: bool = True) -> None:
+    """The paper-style table of a run's results, and (``path``) where they are."""
+    from services.evaluator.results import results_table
+
+    print(results_table(json.loads(results_path.read_text())))
+    if path:
+        print(f"results: {results_path}")
 
 
 def sayer(quiet: bool) -> Callable[[str], None]:
