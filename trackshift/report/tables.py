@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from services.evaluator.transfer import transfer_metrics
+from trackshift.report import benchmark
 from trackshift.report.convergence import HOLD_STEPS, PhaseHold, run_holds
 from trackshift.report.intervals import bootstrap, iqm, probability_of_improvement
 from trackshift.report.runs import Run, Skipped
@@ -296,6 +297,7 @@ def markdown(
             out += _md_table(head, rows)
         out += _transfer_section(members, cols)
         out += _interval_section(members)
+        out += _reference_section(members, [r for g in groups for r in g.runs])
         out += _convergence_section(members, cols)
     out += ["", "## Runs", ""]
     rows = []
@@ -466,3 +468,61 @@ def _transfer_section(members: Sequence[Group], cols: list[str]) -> list[str]:
         ]
         rows.append(row)
     return out + _md_table(head, rows) + _matrix_tables(members, cols)
+
+
+def _reference_section(members: Sequence[Group], every_run: Sequence[Run]) -> list[str]:
+    """Continual World's forward transfer and the revisits' recovery, against the single-task
+    and multi-task references the report holds (trackshift/report/benchmark.py); nothing when
+    the schedule has one sub-task or no reference is in the report."""
+    schedule = [(t, ov) for t, ov in members[0].signature]
+    if len(schedule) < 2:
+        return []
+    refs = benchmark.references(every_run, schedule)
+    if not refs.single_auc and not refs.multitask_final:
+        return []
+    f3 = _fmt(3)
+    out = ["", "### Against references (Continual World's metrics)", ""]
+    out.append(
+        "Single-task reference: a run of one sub-task on the setting (area = its training "
+        "reward per step); multi-task reference: the policy after a sub-task that interleaves "
+        f"the settings. Forward transfer (auc - auc_ref) / ({benchmark.TOP} - auc_ref) per "
+        f"sub-task, averaged over the run's sub-tasks; recovery: training steps into a revisit "
+        f"until a window reaches {benchmark.RECOVERY:.0%} of the earlier visits' best "
+        "(docs/METRICS.md)."
+    )
+    out.append("")
+    rows = []
+    for track, ov in dict.fromkeys(schedule):
+        label = setting_label(0, track, json.loads(ov)).split(" ", 1)[1]
+        key = (track, ov)
+        single_n = refs.single_runs.get(key, 0)
+        rows.append(
+            [
+                label,
+                str(single_n),
+                f3(refs.single_auc[key]) if key in refs.single_auc else "–",
+                f3(refs.single_final[key]) if key in refs.single_final else "–",
+                f3(refs.multitask_final[key]) if key in refs.multitask_final else "–",
+            ]
+        )
+    head = ["setting", "single-task runs", "single-task area", "single-task final"]
+    head.append(f"multi-task final ({refs.multitask_runs} runs)")
+    out += _md_table(head, rows)
+    out.append("")
+    rows = []
+    for g in members:
+        scores = [benchmark.run_scores(r, refs) for r in g.runs]
+        ft = benchmark.finite([s["mean_forward_transfer"] for s in scores])
+        flags = [f for s in scores for f in s["recovered"] if f is not None]
+        steps = benchmark.finite([s["mean_recovery"] for s in scores])
+        rows.append(
+            [
+                g.label,
+                str(len(g.runs)),
+                bootstrap(iqm, ft).text(3) if ft else "–",
+                f"{sum(flags)} of {len(flags)}" if flags else "–",
+                f"{np.median(steps):.0f}" if steps else "–",
+            ]
+        )
+    head = ["preset", "runs", "forward transfer IQM [95%]", "revisits recovered"]
+    return out + _md_table([*head, "median steps to recover"], rows)
