@@ -95,3 +95,16 @@ def test_bad_bootstrap_settings_are_refused() -> None:
         bootstrap(iqm, [1.0, 2.0], reps=0)
     with pytest.raises(ValueError, match="confidence"):
         bootstrap(iqm, [1.0, 2.0], confidence=1.0)
+
+
+def test_the_profile_band_brackets_the_profile_and_is_seeded() -> None:
+    from trackshift.report.intervals import profile_band
+
+    scores = np.random.default_rng(2).normal(0.3, 0.1, size=12)
+    taus = np.linspace(0.0, 0.6, 13)
+    low, high = profile_band(scores, taus, seed=4)
+    curve = performance_profile(scores, taus)
+    assert np.all(low <= curve) and np.all(curve <= high)
+    assert low[0] == high[0] == 1.0 and low[-1] == high[-1] == 0.0  # all above / none above
+    again = profile_band(scores, taus, seed=4)
+    assert np.array_equal(again[0], low) and np.array_equal(again[1], high)

@@ -119,6 +119,8 @@ def test_every_expected_figure_is_a_png(runs_root: Path, tmp_path: Path) -> None
         "figures/dqn-er/actions.png",
         "figures/dqn-er/matrix.png",
         "figures/dqn-er/learning_curve.png",
+        # the schedule's performance profile: the dqn-er run's complete matrix, no qtable run
+        "figures/profile_schedule1.png",
     }
     assert set(report.figures) == expected
     for rel in expected:

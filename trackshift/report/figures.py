@@ -2,8 +2,9 @@
 
 Per run: every Sigma_e with sub-task boundaries (the paper's "score" figure), and the deviation
 over the first evaluation steps of each trace. Per group of runs: action frequencies of the
-frozen policies, the task x policy matrix as a heat map, and the learning curves. A figure is made
-only from what the runs hold; what is left out is returned as a note saying why.
+frozen policies, the task x policy matrix as a heat map, and the learning curves. Per schedule:
+the performance profile of the runs' final averages (Agarwal et al. 2021). A figure is made only
+from what the runs hold; what is left out is returned as a note saying why.
 """
 
 from __future__ import annotations
@@ -19,8 +20,9 @@ from matplotlib.patches import Patch
 
 from protocol.actions import ACTION_GROUPS, N_ACTIONS
 from protocol.messages import IMAGE_WIDTH
+from trackshift.report.intervals import performance_profile, profile_band
 from trackshift.report.runs import Run
-from trackshift.report.tables import Group
+from trackshift.report.tables import Group, schedule_text
 
 GROUP_COLOURS = {"straight": "#8c8c8c", "left": "#f28e2b", "right": "#4e79a7"}
 """The paper's colours: straight grey, left orange, right blue."""
@@ -251,6 +253,37 @@ def learning_curve_figure(group: Group, out_dir: Path, rel: str, log: FigureLog)
     _save(fig, out_dir, rel, log)
 
 
+def profile_figure(members: Sequence[Group], out_dir: Path, rel: str, log: FigureLog) -> None:
+    """Performance profiles of one schedule's presets: the fraction of runs whose final average
+    reward per step exceeds tau, with a 95% stratified-bootstrap band (as rliable plots them)."""
+    finals = {g.label: [t["final_average"] for t in g.transfer_runs()] for g in members}
+    finals = {k: v for k, v in finals.items() if v}
+    if not finals:
+        log.notes.append(
+            f"performance profile of {schedule_text(members[0].signature)}: no run has a "
+            "complete task x policy matrix"
+        )
+        return
+    every = np.concatenate([np.asarray(v) for v in finals.values()])
+    pad = 0.05 * max(float(np.ptp(every)), 0.01)
+    taus = np.linspace(float(every.min()) - pad, float(every.max()) + pad, 101)
+    fig = Figure(figsize=(7, 4.5))
+    ax = fig.add_subplot()
+    for label, values in finals.items():
+        curve = performance_profile(values, taus)
+        ax.plot(taus, curve, linewidth=1.5, label=f"{label} ({len(values)})")
+        if len(values) > 1:
+            low, high = profile_band(values, taus)
+            ax.fill_between(taus, low, high, alpha=0.15)
+    ax.set_xlabel("final average reward per step (tau)")
+    ax.set_ylabel("fraction of runs with score > tau")
+    ax.set_ylim(-0.02, 1.02)
+    ax.set_title(f"performance profile: {schedule_text(members[0].signature)}", fontsize=9)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    _save(fig, out_dir, rel, log)
+
+
 def write_figures(groups: Sequence[Group], out_dir: Path) -> FigureLog:
     """Every figure the runs allow, under ``out_dir/figures/<group>/``.
 
@@ -268,4 +301,10 @@ def write_figures(groups: Sequence[Group], out_dir: Path) -> FigureLog:
         actions_figure(g, out_dir, f"{base}/actions.png", log)
         matrix_figure(g, out_dir, f"{base}/matrix.png", log)
         learning_curve_figure(g, out_dir, f"{base}/learning_curve.png", log)
+    by_schedule: dict[tuple[tuple[str, str], ...], list[Group]] = {}
+    for g in groups:
+        by_schedule.setdefault(g.signature, []).append(g)
+    for i, members in enumerate(by_schedule.values()):
+        if len(members[0].signature) > 1:  # one sub-task: nothing continual to profile
+            profile_figure(members, out_dir, f"figures/profile_schedule{i + 1}.png", log)
     return log

@@ -129,3 +129,25 @@ def performance_profile(values: npt.ArrayLike, taus: npt.ArrayLike) -> Scores:
     flat = as_scores(values).ravel()
     t = np.asarray(taus, dtype=np.float64)
     return np.asarray((flat[None, :] > t[:, None]).mean(axis=1), dtype=np.float64)
+
+
+def profile_band(
+    values: npt.ArrayLike,
+    taus: npt.ArrayLike,
+    reps: int = REPS,
+    confidence: float = 0.95,
+    seed: int = 0,
+) -> tuple[Scores, Scores]:
+    """A pointwise percentile band around :func:`performance_profile` from the same stratified
+    bootstrap as :func:`bootstrap` (one set of resamples for every threshold).
+
+    :param values: scores, (runs, tasks).
+    :param taus: thresholds.
+    :returns: (low, high), one value per threshold.
+    """
+    x = as_scores(values)
+    rng = np.random.default_rng(seed)
+    curves = np.array([performance_profile(_resample(x, rng), taus) for _ in range(reps)])
+    tail = 100 * (1 - confidence) / 2
+    low, high = np.percentile(curves, [tail, 100 - tail], axis=0)
+    return np.asarray(low, np.float64), np.asarray(high, np.float64)
