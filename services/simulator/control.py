@@ -14,7 +14,7 @@ from collections.abc import Collection, Mapping
 from typing import Any
 
 from protocol.keys import TRAIN_ENV, is_eval_env_id
-from services.simulator.world import FIELDS, WorldConfig, apply_overrides
+from services.simulator.world import FIELDS, MIX_KEYS, WorldConfig, mix_worlds, split_mix
 
 MAX_EVAL_ENVS = 16
 """Evaluation envs open at once (the evaluator drives one at a time; a restart may leave one)."""
@@ -48,6 +48,18 @@ def _bounded(key: str, value: Any) -> None:
             raise Refused(f"world override {key!r}: at most {top:g} in a request, got {v!r}")
 
 
+def _checked(overrides: Mapping[str, Any], where: str) -> None:
+    """Known world fields, each within its request bound."""
+    unknown = sorted(str(k) for k in set(overrides) - set(FIELDS))
+    if unknown:
+        raise Refused(f"{where}unknown world override(s) {', '.join(map(repr, unknown[:8]))}")
+    for key, value in overrides.items():
+        try:
+            _bounded(key, value)
+        except Refused as exc:
+            raise Refused(f"{where}{exc}") from None
+
+
 def check_open(
     env: str,
     track: str,
@@ -57,8 +69,10 @@ def check_open(
     tracks: Collection[str],
     open_envs: Collection[str],
     max_envs: int = MAX_EVAL_ENVS,
-) -> WorldConfig:
-    """The world an ``open`` request asks for, after every check.
+) -> tuple[tuple[WorldConfig, ...], int]:
+    """The worlds an ``open`` request asks for, after every check, and the steps on each: one
+    world and 0, or a ``mix``'s worlds (at most ``world.MAX_MIX``, each entry checked as a
+    request's overrides) and its ``mix_period``.
 
     :param tracks: the track names a request may name (the known ones, the schedule's own).
     :param open_envs: the evaluation envs open now (a re-open of one of them replaces it).
@@ -67,15 +81,17 @@ def check_open(
     check_env(env)
     if track not in tracks:
         raise Refused(f"unknown track {track[:80]!r}: a request names one of the known tracks")
-    unknown = sorted(set(overrides) - set(FIELDS))
-    if unknown:
-        raise Refused(f"unknown world override(s) {', '.join(map(repr, unknown[:8]))}")
-    for key, value in overrides.items():
-        _bounded(key, value)
+    try:
+        mixed = split_mix(overrides)
+    except (ValueError, TypeError) as exc:
+        raise Refused(str(exc)) from None
+    _checked({k: v for k, v in overrides.items() if k not in MIX_KEYS}, "")
+    for i, entry in enumerate(mixed[0] if mixed else []):
+        _checked(entry, f"mix[{i}]: ")
     if env not in open_envs and len(open_envs) >= max_envs:
         raise Refused(f"{len(open_envs)} envs open already, at most {max_envs}")
     try:
-        return apply_overrides(base, overrides)
+        return mix_worlds(base, overrides)
     except (ValueError, TypeError, KeyError) as exc:
         raise Refused(str(exc)) from None
 

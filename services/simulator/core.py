@@ -51,7 +51,7 @@ from services.simulator.journal import (
     write_checkpoint,
 )
 from services.simulator.runner import EnvRunner, Message, Phase
-from services.simulator.settings import SimSettings, world_for
+from services.simulator.settings import SimSettings
 from services.simulator.tracks import known_tracks, load_track
 
 TRAIN = TRAIN_ENV
@@ -158,12 +158,7 @@ class SimulatorCore:
         """
         phases = [
             # Overrides as plain data (lists, not tuples): they travel in sub-task events.
-            Phase(
-                sub.track,
-                world_for(self.settings.world, sub),
-                sub.steps,
-                sub.to_data().get("overrides", {}),
-            )
+            Phase.of(sub.track, self.settings.world, sub.steps, sub.to_data().get("overrides", {}))
             for sub in self.settings.env_schedule().subtasks
         ]
         if index == 0:
@@ -405,7 +400,7 @@ class SimulatorCore:
         :raises Refused: the request fails a check (:func:`control.check_open`).
         """
         open_envs = [e for e in self.envs if e not in self._train_ids()]
-        world = check_open(
+        worlds, period = check_open(
             request.env,
             request.track,
             request.overrides,
@@ -413,7 +408,8 @@ class SimulatorCore:
             tracks=self.allowed_tracks,
             open_envs=open_envs,
         )
-        phase = Phase(request.track, world, None, dict(request.overrides))
+        mix = worlds if period else ()
+        phase = Phase(request.track, worlds[0], None, dict(request.overrides), mix, period)
         runner = EnvRunner(request.env, [phase], request.seed, stream="eval")
         return runner, runner.start()
 

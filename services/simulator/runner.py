@@ -17,27 +17,70 @@ from protocol.actions import CONTROL_PERIOD
 from protocol.codec import decode, encode
 from protocol.messages import Frame, SubtaskEvent, SubtaskKind
 from services.simulator.sim import Simulation, StepResult
-from services.simulator.world import FIELDS, WorldConfig, apply_overrides
+from services.simulator.world import (
+    FIELDS,
+    MAX_MIX,
+    MIN_MIX,
+    WorldConfig,
+    apply_overrides,
+    mix_worlds,
+)
 
 
 @dataclass(frozen=True)
 class Phase:
-    """One stretch of an environment's life on one setting."""
+    """One stretch of an environment's life on one setting (or a mix of settings)."""
 
     track: str
     """Track name (or path) the simulation loads."""
     world: WorldConfig
-    """World for this phase (sub-task overrides applied)."""
+    """World for this phase (sub-task overrides applied); a mixed phase's first entry."""
     steps: int | None
     """Actions to execute in this phase; None = until closed (evaluation envs)."""
     overrides: dict[str, Any] = field(default_factory=dict)
     """The sub-task's overrides as given, carried by sub-task events."""
+    mix: tuple[WorldConfig, ...] = ()
+    """A mixed phase's worlds, run in turn for ``mix_period`` steps each (round robin, from the
+    first); empty for a phase on one world."""
+    mix_period: int = 0
+    """Steps on each entry of ``mix`` before the next (0 without a mix)."""
+
+    @classmethod
+    def of(cls, track: str, base: WorldConfig, steps: int | None,
+           overrides: dict[str, Any]) -> Phase:  # fmt: skip
+        """The phase of a setting: ``base`` with ``overrides`` applied, mixed when they hold a
+        ``mix`` (:func:`~services.simulator.world.mix_worlds`).
+
+        :param track: track name or path
+        :param base: the world the overrides apply to
+        :param steps: actions in the phase (None: until closed)
+        :param overrides: the setting's overrides as plain data, kept for the events
+        :raises ValueError: an override the world refuses, naming it
+        """
+        worlds, period = mix_worlds(base, overrides)
+        mix = worlds if period else ()
+        return cls(track, worlds[0], steps, overrides, mix, period)
+
+    def entry(self, phase_steps: int) -> int:
+        """The mix entry that runs the step after ``phase_steps`` steps of the phase (0 without
+        a mix)."""
+        if not self.mix:
+            return 0
+        return (phase_steps // self.mix_period) % len(self.mix)
+
+    def switches_after(self, phase_steps: int) -> bool:
+        """Whether a mixed phase moves to its next entry once ``phase_steps`` steps are done."""
+        return bool(self.mix) and phase_steps > 0 and phase_steps % self.mix_period == 0
 
     def to_data(self) -> dict[str, Any]:
-        """As plain data."""
+        """As plain data (the mix keys only for a mixed phase, so others keep their form)."""
         world = dataclasses.asdict(self.world)
-        return {"track": self.track, "world": world, "steps": self.steps,
+        data: dict[str, Any] = {"track": self.track, "world": world, "steps": self.steps,
                 "overrides": self.overrides}  # fmt: skip
+        if self.mix:
+            data["mix"] = [dataclasses.asdict(w) for w in self.mix]
+            data["mix_period"] = self.mix_period
+        return data
 
     @classmethod
     def from_data(cls, data: Any) -> Phase:
@@ -52,12 +95,27 @@ class Phase:
             raise ValueError("phase: expected a track name and a mapping of overrides")
         if steps is not None and (isinstance(steps, bool) or not isinstance(steps, int)):
             raise ValueError(f"phase.steps: expected an int or None, got {steps!r}")
-        if not isinstance(world, dict) or set(world) != set(FIELDS):
-            raise ValueError("phase.world: expected every world field")
-        return cls(track, apply_overrides(WorldConfig(), world), steps, overrides)
+        phase = cls(track, _world_of(world, "phase.world"), steps, overrides)
+        if "mix" not in data and "mix_period" not in data:
+            return phase
+        mix, period = data.get("mix"), data.get("mix_period")
+        if not isinstance(mix, list) or not MIN_MIX <= len(mix) <= MAX_MIX:
+            raise ValueError(f"phase.mix: expected a list of {MIN_MIX}..{MAX_MIX} worlds")
+        if isinstance(period, bool) or not isinstance(period, int) or period < 1:
+            raise ValueError(f"phase.mix_period: expected an int >= 1, got {period!r}")
+        worlds = tuple(_world_of(w, f"phase.mix[{i}]") for i, w in enumerate(mix))
+        if worlds[0] != phase.world:
+            raise ValueError("phase.world: expected the mix's first world")
+        return dataclasses.replace(phase, mix=worlds, mix_period=period)
 
 
 _PHASE_FIELDS = ("track", "world", "steps", "overrides")
+
+
+def _world_of(data: Any, where: str) -> WorldConfig:
+    if not isinstance(data, dict) or set(data) != set(FIELDS):
+        raise ValueError(f"{where}: expected every world field")
+    return apply_overrides(WorldConfig(), data)
 
 
 def phase_seed(seed: int, stream: str, index: int) -> int:
@@ -108,6 +166,9 @@ class EnvRunner:
         self.done = False
         self.pending: Frame | None = None
         self._sim: Simulation | None = None
+        # A mixed phase's simulations by entry, made on first use (made again from the phase
+        # after a restore: each is reset before it runs, so nothing of its past carries over).
+        self._entry_sims: dict[int, Simulation] = {}
 
     # -- checkpoints ------------------------------------------------------------------------
     _COUNTERS = ("phase_index", "seq", "step_count", "phase_steps", "episode", "episode_step")
@@ -163,8 +224,10 @@ class EnvRunner:
         sim = data.get("sim")
         if sim is not None:
             phase = runner.phases[runner.phase_index]
-            runner._sim = Simulation(phase.track, phase.world, 0)
+            entry = runner._entry()
+            runner._sim = Simulation(phase.track, phase.mix[entry] if phase.mix else phase.world, 0)
             runner._sim.restore(sim)
+            runner._entry_sims = {entry: runner._sim}
         return runner
 
     # -- life cycle -------------------------------------------------------------------------
@@ -186,7 +249,9 @@ class EnvRunner:
         self.episode_step += 1
         phase = self.phases[self.phase_index]
         phase_over = phase.steps is not None and self.phase_steps >= phase.steps
-        truncated = result.truncated or (phase_over and not result.terminated)
+        # A mix's switch ends the episode as the phase's end does: cut short, not failed.
+        switch = not phase_over and phase.switches_after(self.phase_steps)
+        truncated = result.truncated or ((phase_over or switch) and not result.terminated)
         frame = self._frame(
             result, first=False, truncated=truncated, subtask_end=phase_over, applied=int(action)
         )
@@ -202,6 +267,8 @@ class EnvRunner:
                 if self.announce:
                     out.append(self._event("schedule_done"))
             return out
+        if switch:
+            self._switch_entry()
         if result.terminated or truncated:
             out.append(self._reset_frame())
         else:
@@ -214,12 +281,32 @@ class EnvRunner:
         self._sim = Simulation(
             phase.track, phase.world, phase_seed(self.seed, self.stream, self.phase_index)
         )
+        self._entry_sims = {0: self._sim}
         self.phase_steps = 0
         out: list[Message] = []
         if self.announce:
             out.append(self._event("start"))
         out.append(self._reset_frame())
         return out
+
+    def _entry(self) -> int:
+        """The mix entry the simulation runs now: the next step's, or the last step's once
+        the schedule is done (no switch follows a phase's last step)."""
+        phase = self.phases[self.phase_index]
+        return phase.entry(self.phase_steps - 1 if self.done else self.phase_steps)
+
+    def _switch_entry(self) -> None:
+        """Move a mixed phase to the entry of its next step, on the same track."""
+        assert self._sim is not None
+        phase = self.phases[self.phase_index]
+        entry = self._entry()
+        sim = self._entry_sims.get(entry)
+        if sim is None:
+            sim = self._entry_sims[entry] = Simulation(phase.track, phase.mix[entry], 0)
+        # One generator runs through the whole phase, the entries drawing from it in turn: the
+        # phase is seeded once, and a checkpoint holds only the current simulation's state.
+        sim.rng, sim.sim_time = self._sim.rng, self._sim.sim_time
+        self._sim = sim
 
     def _close_phase(self) -> list[Message]:
         return [self._event("end")] if self.announce else []

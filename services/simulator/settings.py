@@ -19,13 +19,12 @@ from services.common.config_file import (
 )
 from services.common.schedule import (
     Schedule,
-    SubTask,
     env_schedule,
     experiment_schedule,
     user_schedules,
 )
 from services.simulator.schedule import normalise, validate
-from services.simulator.world import WorldConfig, apply_overrides, named_world
+from services.simulator.world import WorldConfig, apply_overrides, mix_worlds, named_world
 
 
 @dataclass(frozen=True)
@@ -92,7 +91,7 @@ def resolve(doc: dict[str, Any]) -> SimSettings:
     # Every sub-task's world must build now, not at its onset hours later.
     for i, sub in enumerate(schedule.subtasks):
         try:
-            world_for(world, sub)
+            mix_worlds(world, sub.overrides)
         except (ValueError, TypeError, KeyError) as exc:
             raise ConfigError(f"schedule sub-task {i} ({sub.track}): {exc}") from exc
     every = checkpoint_every(doc)
@@ -134,11 +133,6 @@ def _schedule(doc: dict[str, Any]) -> Schedule:
         return normalise(schedule)
     except (ValueError, TypeError, KeyError) as exc:
         raise ConfigError(f"[experiment].schedule: {exc}") from exc
-
-
-def world_for(base: WorldConfig, subtask: SubTask) -> WorldConfig:
-    """The world of one sub-task: the experiment's world with the sub-task's overrides."""
-    return apply_overrides(base, subtask.overrides)
 
 
 def to_data(settings: SimSettings) -> dict[str, Any]:

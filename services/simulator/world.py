@@ -149,3 +149,77 @@ def apply_overrides(world: WorldConfig, mapping: Mapping[str, Any] | None) -> Wo
             f"unknown world override(s) {', '.join(map(repr, unknown))}; known: {', '.join(FIELDS)}"
         )
     return dataclasses.replace(world, **{k: _validate(k, v) for k, v in mapping.items()})
+
+
+# -- mixed settings ----------------------------------------------------------------------------
+
+MIX_KEYS: tuple[str, ...] = ("mix", "mix_period")
+"""The reserved override keys of a mixed setting: ``mix``, a list of override mappings (one
+world each), and ``mix_period``, the steps spent on each before the next (round robin)."""
+MIN_MIX, MAX_MIX = 2, 16
+"""Entries of a ``mix`` (one entry is a plain setting; more than 16 would be a schedule)."""
+MAX_MIX_PERIOD = 10**9
+"""Largest ``mix_period`` (beyond any sub-task's steps)."""
+
+
+def split_mix(overrides: Mapping[str, Any]) -> tuple[list[dict[str, Any]], int] | None:
+    """A mixed setting's entries, each as the full overrides of its world (the keys shared by
+    every entry, the entry's own on top), and its period; None for a setting without ``mix``.
+
+    Only the mix's structure is checked here; each entry's values are the world's to check
+    (:func:`mix_worlds`).
+
+    :param overrides: the setting's overrides, as given
+    :raises ValueError: naming ``mix``, ``mix_period`` or the entry (``mix[i]``)
+    """
+    if "mix" not in overrides and "mix_period" not in overrides:
+        return None
+    if "mix" not in overrides:
+        raise ValueError("world override 'mix_period': given without 'mix' (the list of settings)")
+    if "mix_period" not in overrides:
+        raise ValueError("world override 'mix': needs 'mix_period' (steps on each entry)")
+    entries = overrides["mix"]
+    if not isinstance(entries, list | tuple) or not MIN_MIX <= len(entries) <= MAX_MIX:
+        raise ValueError(
+            f"world override 'mix': expected a list of {MIN_MIX}..{MAX_MIX} override mappings, "
+            f"got {str(entries)[:80]}"
+        )
+    period = _int("mix_period", overrides["mix_period"], 1, MAX_MIX_PERIOD)
+    shared = {k: v for k, v in overrides.items() if k not in MIX_KEYS}
+    out = []
+    for i, entry in enumerate(entries):
+        if not isinstance(entry, Mapping):
+            raise ValueError(
+                f"world override 'mix[{i}]': expected a mapping of overrides, got {str(entry)[:80]}"
+            )
+        nested = [k for k in MIX_KEYS if k in entry]
+        if nested:
+            raise ValueError(f"world override 'mix[{i}]': {nested[0]!r} cannot be nested")
+        out.append({**shared, **entry})
+    return out, period
+
+
+def mix_worlds(
+    base: WorldConfig, overrides: Mapping[str, Any] | None
+) -> tuple[tuple[WorldConfig, ...], int]:
+    """The worlds a setting runs and the steps on each: ``((world,), 0)`` for a plain setting,
+    the mix's worlds in order and ``mix_period`` for a mixed one.
+
+    :param base: the world every entry's overrides apply to
+    :param overrides: the setting's overrides (plain data), ``mix`` and ``mix_period`` included
+    :raises ValueError: as :func:`apply_overrides`, an entry's error naming it (``mix[i]``)
+    """
+    mixed = split_mix(overrides) if overrides else None
+    if mixed is None:
+        return (apply_overrides(base, overrides),), 0
+    entries, period = mixed
+    assert overrides is not None
+    # The shared keys first, so that their error names no entry.
+    apply_overrides(base, {k: v for k, v in overrides.items() if k not in MIX_KEYS})
+    worlds = []
+    for i, entry in enumerate(entries):
+        try:
+            worlds.append(apply_overrides(base, entry))
+        except (ValueError, TypeError) as exc:
+            raise ValueError(f"mix[{i}]: {exc}") from None
+    return tuple(worlds), period

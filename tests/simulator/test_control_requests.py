@@ -31,9 +31,10 @@ TRACKS = {"straight", "zero", "slalom"}
 
 
 def test_a_known_track_and_bounded_overrides_give_the_world() -> None:
-    world = check_open("eval-r0-c1", "zero", {"scene": "inverted", "motor_gains": [1, 0.5]},
-                       base=BASE, tracks=TRACKS, open_envs=[])  # fmt: skip
-    assert world.scene == "inverted" and world.motor_gains == (1.0, 0.5)
+    (world,), period = check_open("eval-r0-c1", "zero",
+                                  {"scene": "inverted", "motor_gains": [1, 0.5]},
+                                  base=BASE, tracks=TRACKS, open_envs=[])  # fmt: skip
+    assert period == 0 and world.scene == "inverted" and world.motor_gains == (1.0, 0.5)
 
 
 @pytest.mark.parametrize(
