@@ -35,6 +35,8 @@ subtasks = [
   { track = "straight", steps = 4, overrides = { motor_gains = [1, 0.5], camera_noise = 8 } },
   { track = "straight", steps = 6, overrides = { latency_steps = 2, crossed_wheels = true } },
   { track = "straight", steps = 4, overrides = { scene = "inverted", wheel_bias = 0 } },
+  { track = "straight", steps = 6, overrides = { camera_noise = 4, mix_period = 1, mix = [{},
+    { motor_gains = [1, 0.5] }] } },
 ]
 """
 
@@ -96,4 +98,5 @@ def test_the_user_schedules_overrides_run_as_the_worlds_values() -> None:
         {"motor_gains": [1.0, 0.5], "camera_noise": 8.0},
         {"latency_steps": 2, "crossed_wheels": True},
         {"scene": "inverted", "wheel_bias": 0.0},
+        {"camera_noise": 4.0, "mix_period": 1, "mix": [{}, {"motor_gains": [1.0, 0.5]}]},
     ]
