@@ -45,6 +45,10 @@ class Phase:
     mix_period: int = 0
     """Steps on each entry of ``mix`` before the next (0 without a mix)."""
 
+    def __post_init__(self) -> None:
+        if bool(self.mix) != (self.mix_period > 0):
+            raise ValueError("phase: a mix needs a mix_period >= 1, and a mix_period a mix")
+
     @classmethod
     def of(cls, track: str, base: WorldConfig, steps: int | None,
            overrides: dict[str, Any]) -> Phase:  # fmt: skip
@@ -76,7 +80,7 @@ class Phase:
         """As plain data (the mix keys only for a mixed phase, so others keep their form)."""
         world = dataclasses.asdict(self.world)
         data: dict[str, Any] = {"track": self.track, "world": world, "steps": self.steps,
-                "overrides": self.overrides}  # fmt: skip
+                                "overrides": self.overrides}  # fmt: skip
         if self.mix:
             data["mix"] = [dataclasses.asdict(w) for w in self.mix]
             data["mix_period"] = self.mix_period
