@@ -2,8 +2,9 @@
 
 ``paper`` is the study's schedule (straight -> zero -> slalom, 50,000 steps each, default scene).
 It teaches one skill (a curve looks like drift to a 5.7 mm tall camera; docs/WORLD.md, "What the
-paper's schedule tests: one skill"), so two more schedules change what the same image asks for:
-``appearance`` changes the scene, ``crossed`` the motors.
+paper's schedule tests: one skill"), so more schedules change what the same image asks for:
+``appearance`` changes the scene, ``crossed`` the motors, and ``revisit`` (the benchmark's) goes
+through three real shifts twice.
 ``parse_schedule`` reads plain dicts and lists from a config file and ``Schedule.to_data`` writes
 them back; :func:`experiment_schedule` resolves an experiment document's schedule.
 
@@ -33,6 +34,16 @@ PAPER_STEPS = 50_000
 """Training steps per sub-task in the paper."""
 SHIFT_STEPS = 30_000
 """Steps per sub-task of the continual-shift schedules (as in the measurements of docs/WORLD.md)."""
+REVISIT_STEPS = 10_000
+"""Steps per sub-task of ``revisit``: the benchmark's phase length, fitted to its machine budget
+(docs/RESULTS.md, "The continual-learning benchmark")."""
+REVISIT_SETTINGS: tuple[dict[str, Any], ...] = (
+    {},
+    {"scene": "inverted"},
+    {"crossed_wheels": True},
+)
+"""The settings ``revisit`` visits twice, in this order: each a real shift from the one before
+(docs/WORLD.md, "Real shifts")."""
 
 
 def plain(value: Any) -> Any:
@@ -157,15 +168,19 @@ def _named() -> dict[str, Schedule]:
             SubTask("straight", SHIFT_STEPS, {"crossed_wheels": True}),
         ),
     )
-    return {s.name: s for s in (paper, appearance, crossed)}
+    revisit = Schedule(
+        "revisit",
+        tuple(SubTask("straight", REVISIT_STEPS, dict(ov)) for ov in REVISIT_SETTINGS * 2),
+    )
+    return {s.name: s for s in (paper, appearance, crossed, revisit)}
 
 
-SCHEDULE_NAMES: tuple[str, ...] = ("paper", "appearance", "crossed")
+SCHEDULE_NAMES: tuple[str, ...] = ("paper", "appearance", "crossed", "revisit")
 """Names accepted by :func:`named_schedule`."""
 
 
 def named_schedule(name: str) -> Schedule:
-    """A named schedule: ``paper``, ``appearance`` or ``crossed``.
+    """A named schedule: ``paper``, ``appearance``, ``crossed`` or ``revisit``.
 
     :param name: schedule name
     :raises ValueError: unknown name, listing the known ones

@@ -36,7 +36,14 @@ def test_named_schedules() -> None:
         {"motor_gains": [1.0, 0.5]},
         {"crossed_wheels": True},
     ]
-    with pytest.raises(ValueError, match="known schedules: paper, appearance, crossed"):
+    revisit = named_schedule("revisit")
+    inverted, crossed_wheels = {"scene": "inverted"}, {"crossed_wheels": True}
+    assert [(t.track, t.steps) for t in revisit] == [("straight", 10_000)] * 6
+    assert [t.overrides for t in revisit] == [{}, inverted, crossed_wheels] * 2
+    # built afresh: a caller mutating one sub-task's overrides changes no other schedule
+    revisit[0].overrides["scene"] = "blue_grey"
+    assert named_schedule("revisit")[0].overrides == {} and revisit[3].overrides == {}
+    with pytest.raises(ValueError, match="known schedules: paper, appearance, crossed, revisit"):
         named_schedule("mine")
 
 

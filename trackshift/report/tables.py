@@ -475,8 +475,8 @@ def _reference_section(members: Sequence[Group], every_run: Sequence[Run]) -> li
     and multi-task references the report holds (trackshift/report/benchmark.py); nothing when
     the schedule has one sub-task or no reference is in the report."""
     schedule = [(t, ov) for t, ov in members[0].signature]
-    if len(schedule) < 2:
-        return []
+    if len(schedule) < 2 or benchmark.is_multitask(members[0].runs[0]):
+        return []  # nothing continual, or a reference itself
     refs = benchmark.references(every_run, schedule)
     if not refs.single_auc and not refs.multitask_final:
         return []

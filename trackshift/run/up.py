@@ -119,7 +119,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--preset", help="learner preset (qtable, qtable-speedy, dqn-er, ...)")
     deep = deep_algorithms()
     p.add_argument("--algorithm", choices=deep, help="switch a deep preset's algorithm")
-    p.add_argument("--schedule", help="named schedule (paper, appearance, crossed, or [schedules])")
+    p.add_argument(
+        "--schedule", help="named schedule (paper, appearance, crossed, revisit, or [schedules])"
+    )
     p.add_argument("--world", help="named world: default or ideal")
     p.add_argument("--train-steps", type=int, help="training steps of every sub-task")
     p.add_argument("--eval-steps", type=int, help="evaluation steps per frozen policy")

@@ -1,0 +1,248 @@
+"""The continual-learning benchmark (docs/RESULTS.md, "The continual-learning benchmark").
+
+Every arm trains the ``revisit`` schedule (straight track: default -> inverted -> crossed wheels,
+twice, 10,000 steps a phase) with the in-process runner; every frozen policy is benchmarked on
+every setting in 5 blocks of 1,000 steps with varied start poses. References: one single-task
+run per setting (10,000 steps on it alone) and a multi-task run (the three settings interleaved
+for the schedule's 60,000 steps). Run from the repository root, in a frozen worktree::
+
+    .venv/bin/python experiments/benchmark/run.py search      # the new arms' settings, 2 seeds
+    .venv/bin/python experiments/benchmark/run.py benchmark   # arms and references, 10 seeds
+    .venv/bin/python experiments/benchmark/run.py collect     # small files into results/
+
+``--out`` (default runs/benchmark) holds the run directories; ``--jobs`` runs at once (default 2);
+``--seeds`` per arm. Resumable: a finished run (results.json) is skipped, a partial one resumes
+from its checkpoints. Runs go seed by seed across the arms, so a study stopped early has every
+arm at about the same number of seeds.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+HERE = Path(__file__).resolve().parent
+SETTINGS: dict[str, dict[str, Any]] = {
+    "default": {},
+    "inverted": {"scene": "inverted"},
+    "crossed": {"crossed_wheels": True},
+}
+"""The ``revisit`` schedule's settings (services/common/schedule.py REVISIT_SETTINGS)."""
+PHASE_STEPS = 10_000
+MIX_PERIOD = 500
+"""Steps on one setting before the multi-task run moves to the next (each switch a new
+episode): a few switches per straight episode's length (~2,000 steps)."""
+
+ARMS = ("dqn-online", "dqn-er", "er-agem", "er-gem", "dqn-ewc", "dqn-gem", "dqn-agem", "dqn-nsr")
+"""The arms: fine-tuning and DQN + ER (the baselines), replay-based CL (ER + A-GEM, ER + GEM,
+online EWC on ER) and the paper's GEM, A-GEM and NSR+ as its presets have them."""
+
+COMMON = """\
+[experiment]
+eval_steps = 5000
+
+[evaluator]
+record = false
+eval_blocks = 5
+eval_start_offset = 0.005
+eval_start_heading_deg = 10.0
+curve_window = 500
+"""
+"""What every run of the study shares: evaluation in 5 blocks of 1,000 steps, each a new
+episode from a start pose up to 5 mm and 10 degrees off the line, and the training curve in
+windows of 500 steps."""
+
+SEARCH: dict[str, list[dict[str, Any]]] = {
+    "dqn-ewc": [{"ewc_lambda": v} for v in (10.0, 100.0, 1000.0)],
+    "er-agem": [{"episodic_size": v} for v in (1000, 3000)],
+    "er-gem": [{"episodic_size": v} for v in (1000, 3000)],
+}
+"""The new arms' search: one setting at a time, the rest at the preset's values."""
+SEARCH_SEEDS = (101, 102)
+"""Seeds of the search, apart from the benchmark's 1..10 so that no benchmark run chose them."""
+
+
+def _toml(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return json.dumps(value)
+    if isinstance(value, list):
+        return "[" + ", ".join(_toml(v) for v in value) + "]"
+    if isinstance(value, dict):
+        return "{ " + ", ".join(f"{k} = {_toml(v)}" for k, v in value.items()) + " }"
+    return repr(value)
+
+
+def _subtask(overrides: dict[str, Any], steps: int) -> str:
+    return f'  {{ track = "straight", steps = {steps}, overrides = {_toml(overrides)} }}'
+
+
+def _schedule(name: str, subtasks: Sequence[str]) -> str:
+    rows = ",\n".join(subtasks)
+    return f"\n[schedules.{name}]\nsubtasks = [\n{rows},\n]\n"
+
+
+def _learner(overrides: dict[str, Any]) -> str:
+    if not overrides:
+        return ""
+    return "\n[learner]\n" + "".join(f"{k} = {_toml(v)}\n" for k, v in overrides.items())
+
+
+def arm_config(learner: dict[str, Any]) -> str:
+    """An arm's experiment: ``revisit`` with the study's evaluation and ``learner``'s fields."""
+    return COMMON.replace("[experiment]\n", '[experiment]\nschedule = "revisit"\n') + _learner(
+        learner
+    )
+
+
+def single_config(setting: str) -> str:
+    """The single-task reference of ``setting``: the phase on it alone."""
+    name = f"single-{setting}"
+    head = COMMON.replace("[experiment]\n", f'[experiment]\nschedule = "{name}"\n')
+    return head + _schedule(name, [_subtask(SETTINGS[setting], PHASE_STEPS)])
+
+
+def multitask_config() -> str:
+    """The multi-task reference: the settings interleaved for as many steps as the schedule
+    has, then one one-step phase per setting. The one-step phases exist so that the
+    evaluator's matrix has a column per setting; the multi-task policy is row 1, frozen before
+    any of them trained."""
+    mixed = {"mix": list(SETTINGS.values()), "mix_period": MIX_PERIOD}
+    phases = [_subtask(mixed, 2 * len(SETTINGS) * PHASE_STEPS)]
+    phases += [_subtask(ov, 1) for ov in SETTINGS.values()]
+    head = COMMON.replace("[experiment]\n", '[experiment]\nschedule = "multitask"\n')
+    return head + _schedule("multitask", phases)
+
+
+def chosen(arm: str) -> dict[str, Any]:
+    """The learner fields the search chose for ``arm`` (experiments/benchmark/chosen.json)."""
+    path = HERE / "chosen.json"
+    if not path.exists():
+        return {}
+    data = json.loads(path.read_text())
+    if not isinstance(data, dict):
+        raise SystemExit(f"{path}: expected a mapping of arm -> learner fields")
+    value = data.get(arm, {})
+    if not isinstance(value, dict):
+        raise SystemExit(f"{path}: {arm}: expected a mapping of learner fields")
+    return value
+
+
+@dataclass(frozen=True)
+class Job:
+    """One run: where it goes, which preset and seed, and its experiment file's text."""
+
+    run_dir: Path
+    preset: str
+    seed: int
+    config: str
+
+    def done(self) -> bool:
+        return (self.run_dir / "results.json").exists()
+
+
+def benchmark_jobs(out: Path, seeds: int) -> list[Job]:
+    """Arms and references, seed by seed."""
+    jobs = []
+    for seed in range(1, seeds + 1):
+        for arm in ARMS:
+            jobs.append(Job(out / "arms" / arm / f"seed{seed}", arm, seed, arm_config(chosen(arm))))
+        refs = out / "references"
+        for setting in SETTINGS:
+            single = refs / f"single-{setting}" / f"seed{seed}"
+            jobs.append(Job(single, "dqn-er", seed, single_config(setting)))
+        multi = refs / "multitask" / f"seed{seed}"
+        jobs.append(Job(multi, "dqn-er", seed, multitask_config()))
+    return jobs
+
+
+def search_jobs(out: Path) -> list[Job]:
+    """Every searched setting of the new arms, on the search's seeds."""
+    jobs = []
+    for seed in SEARCH_SEEDS:
+        for arm, values in SEARCH.items():
+            for learner in values:
+                tag = "-".join(f"{k}{v:g}" for k, v in learner.items())
+                jobs.append(Job(out / "search" / f"{arm}-{tag}" / f"seed{seed}", arm, seed,
+                                arm_config(learner)))  # fmt: skip
+    return jobs
+
+
+def run_jobs(jobs: Sequence[Job], jobs_at_once: int) -> int:
+    """Run what is not finished, ``jobs_at_once`` at a time; the failures' count."""
+    todo = [j for j in jobs if not j.done()]
+    print(f"{len(jobs) - len(todo)} of {len(jobs)} runs finished; {len(todo)} to run", flush=True)
+    running: list[tuple[Job, subprocess.Popen[bytes], float]] = []
+    failures = 0
+    finished = len(jobs) - len(todo)
+    while todo or running:
+        while todo and len(running) < jobs_at_once:
+            job = todo.pop(0)
+            job.run_dir.parent.mkdir(parents=True, exist_ok=True)
+            config = job.run_dir.parent / f"{job.run_dir.name}.toml"
+            config.write_text(job.config)
+            argv = [sys.executable, "-m", "trackshift", "up", "--transport", "inproc",
+                    "--preset", job.preset, "--seed", str(job.seed), "--config", str(config),
+                    "--run-dir", str(job.run_dir), "--quiet"]  # fmt: skip
+            running.append((job, subprocess.Popen(argv), time.monotonic()))
+        time.sleep(2)
+        for entry in list(running):
+            job, proc, t0 = entry
+            code = proc.poll()
+            if code is None:
+                continue
+            running.remove(entry)
+            finished += code == 0
+            failures += code != 0
+            status = "done" if code == 0 else f"FAILED (exit {code})"
+            print(f"[{finished}/{len(jobs)}] {job.run_dir}: {status} in "
+                  f"{time.monotonic() - t0:.0f} s", flush=True)  # fmt: skip
+    return failures
+
+
+SMALL_FILES = ("results.json", "config.json", "episodes.csv")
+
+
+def collect(out: Path, dest: Path) -> None:
+    """Copy every finished run's small files from ``out`` into ``dest`` (same layout)."""
+    count = 0
+    for results in sorted(out.glob("**/results.json")):
+        run_dir = results.parent
+        target = dest / run_dir.relative_to(out)
+        target.mkdir(parents=True, exist_ok=True)
+        for name in SMALL_FILES:
+            if (run_dir / name).exists():
+                shutil.copy2(run_dir / name, target / name)
+        count += 1
+    print(f"{count} runs copied into {dest}")
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("what", choices=("search", "benchmark", "collect"))
+    parser.add_argument("--out", type=Path, default=Path("runs/benchmark"))
+    parser.add_argument("--dest", type=Path, default=Path("results/benchmark"))
+    parser.add_argument("--seeds", type=int, default=10)
+    parser.add_argument("--jobs", type=int, default=2)
+    args = parser.parse_args()
+    out = args.out.resolve()
+    if args.what == "collect":
+        collect(out, args.dest)
+        return 0
+    os.environ.setdefault("PYTHONUNBUFFERED", "1")
+    jobs = search_jobs(out) if args.what == "search" else benchmark_jobs(out, args.seeds)
+    return 1 if run_jobs(jobs, args.jobs) else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
