@@ -14,7 +14,13 @@ from collections.abc import Collection, Mapping
 from typing import Any
 
 from protocol.keys import TRAIN_ENV, is_eval_env_id
-from services.simulator.world import FIELDS, WorldConfig, apply_overrides
+from services.simulator.world import (
+    FIELDS,
+    MAX_START_HEADING_DEG,
+    MAX_START_OFFSET,
+    WorldConfig,
+    apply_overrides,
+)
 
 MAX_EVAL_ENVS = 16
 """Evaluation envs open at once (the evaluator drives one at a time; a restart may leave one)."""
@@ -27,6 +33,8 @@ BOUNDS: dict[str, float] = {
     "wheel_bias": 1.0,
     "camera_noise": 255.0,
     "motor_gains": 10.0,
+    "start_offset": MAX_START_OFFSET,
+    "start_heading_deg": MAX_START_HEADING_DEG,
 }
 """Upper bounds of the numeric world overrides in a request (each also has its lower bound in
 ``world.apply_overrides``): beyond them a step costs without end (substeps, latency) or the

@@ -3,8 +3,9 @@
 Each control step (0.2 s): the command chosen ``latency_steps`` steps ago reaches the motors, each
 wheel follows it through a first-order lag over the physics substeps, the camera renders the floor
 at the new pose, d is measured on that image and the reward follows from d and the CHOSEN action.
-All randomness (wheel bias, wheel noise, camera noise) comes from one seeded ``numpy`` Generator,
-drawn in a fixed order, so the same seed and actions reproduce every observation bit for bit.
+All randomness (wheel bias, start pose, wheel noise, camera noise) comes from one seeded ``numpy``
+Generator, drawn in a fixed order, so the same seed and actions reproduce every observation bit for
+bit.
 """
 
 from __future__ import annotations
@@ -118,23 +119,35 @@ class Simulation:
     # -- public API -------------------------------------------------------------------------
 
     def reset(self, seed: int | None = None) -> StepResult:
-        """Put the robot back at the track's start pose, at rest, and draw the episode's wheel bias.
+        """Put the robot back at the track's start pose, at rest, and draw the episode's wheel bias
+        (then its start offset and heading, when the world has them).
 
         :param seed: if given, reseed the random generator (and restart ``sim_time``) first
         """
         if seed is not None:  # a reseeded simulation starts afresh, clock included
             self.rng = np.random.default_rng(seed)
             self.sim_time = 0.0
-        start = self.track.start
-        self._place(start.x, start.y, start.theta)
-        b = self.world.wheel_bias
+        w = self.world
+        b = w.wheel_bias
         if b > 0:
             gl, gr = self.rng.uniform(-b, b, size=2)
             self._gains = (1.0 + float(gl), 1.0 + float(gr))
         else:
             self._gains = (1.0, 1.0)
+        start = self.track.start
+        x, y, theta = start.x, start.y, start.theta
+        # Drawn only when on, after the bias, so a world without them keeps its random stream.
+        if w.start_offset > 0:
+            off = float(self.rng.uniform(-w.start_offset, w.start_offset))
+            x, y = x - off * math.sin(theta), y + off * math.cos(theta)
+        if w.start_heading_deg > 0:
+            theta += math.radians(float(self.rng.uniform(-w.start_heading_deg,
+                                                         w.start_heading_deg)))  # fmt: skip
+        self._place(x, y, theta)
         self._pose = self.robot.pose
         self._locate_at(self.track.start_s)  # the start pose's camera sits over start_s
+        if w.start_offset > 0 or w.start_heading_deg > 0:
+            self._locate(full=False)  # moved off it: the nearest edge, searched around start_s
         return self._observe(reward_value=0.0, terminated=False, truncated=False)
 
     def place(self, x: float, y: float, theta: float) -> StepResult:

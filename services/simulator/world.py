@@ -52,6 +52,13 @@ class WorldConfig:
     shift that changes what the image calls for, docs/WORLD.md "Schedules")."""
     scene: str = "default"
     """Name of the scene (line and floor colours, polarity): see ``scenes.SCENES``."""
+    start_offset: float = 0.0
+    """Metres; at each reset the robot starts U(-s, s) to the left of the track's start pose,
+    perpendicular to its heading (positive: to its left), so episodes do not all begin alike.
+    At most :data:`MAX_START_OFFSET`. 0 = off (nothing drawn)."""
+    start_heading_deg: float = 0.0
+    """Degrees; at each reset the start heading is turned by U(-h, h) about the axle. At most
+    :data:`MAX_START_HEADING_DEG`. 0 = off (nothing drawn)."""
 
 
 _WORLDS: dict[str, WorldConfig] = {
@@ -94,6 +101,14 @@ MAX_LATENCY_STEPS = 100
 """Largest ``latency_steps`` (20 s of delay: far beyond any real loop)."""
 MAX_SUBSTEPS = 1000
 """Largest ``substeps`` (0.2 ms physics steps; more would only slow the simulator down)."""
+MAX_START_OFFSET = 0.01
+"""Largest ``start_offset``, metres. The start pose puts the camera centre on the line's left
+edge; with the largest heading too, the edge starts at most 10 mm + 4 cm x sin 30 deg = 30 mm
+from the image centre, well inside the footprint's 57 mm half-width: the line is in view at
+every start (docs/WORLD.md, "World fidelity")."""
+MAX_START_HEADING_DEG = 30.0
+"""Largest ``start_heading_deg``: beyond it the camera, 4 cm ahead of the axle, swings the line
+towards the image border before the robot has moved."""
 
 
 def _int(key: str, value: Any, minimum: int, maximum: int) -> int:
@@ -116,6 +131,12 @@ def _validate(key: str, value: Any) -> Any:
         if b >= 1:
             raise ValueError(f"world override {key!r}: must be < 1, got {value!r}")
         return b
+    if key in ("start_offset", "start_heading_deg"):
+        top = MAX_START_OFFSET if key == "start_offset" else MAX_START_HEADING_DEG
+        v = _nonneg(key, value)
+        if v > top:
+            raise ValueError(f"world override {key!r}: at most {top:g}, got {value!r}")
+        return v
     if key == "motor_gains":
         if isinstance(value, str | bytes) or not hasattr(value, "__len__") or len(value) != 2:
             raise ValueError(f"world override {key!r}: expected [left, right], got {value!r}")
