@@ -27,7 +27,10 @@ EXPERIMENT_KEYS = (
     "resend_after", "checkpoint_every", "train_envs", "sim_processes", "stall_timeout",
 )  # fmt: skip
 """The keys of ``[experiment]``; anything else is refused (a typo would otherwise be ignored)."""
-EVALUATOR_KEYS = ("matrix", "curve_steps", "record")
+EVALUATOR_KEYS = (
+    "matrix", "curve_steps", "record", "eval_blocks", "eval_start_offset",
+    "eval_start_heading_deg", "curve_window",
+)  # fmt: skip
 """The keys of ``[evaluator]``."""
 SCHEDULE_KEYS = ("subtasks",)
 """The keys of a ``[schedules.NAME]`` table (its sub-tasks' own keys: ``schedule.SUBTASK_KEYS``).
@@ -39,6 +42,16 @@ MAX_SEED = 2**31 - 1
 MAX_STEPS = 10**9
 """Largest step count of any kind (a sub-task's training steps, evaluation steps, checkpoint
 period): far above any real run, and below what the int64 message fields could overflow."""
+MAX_START_OFFSET = 0.01
+"""Largest world ``start_offset`` (and ``[evaluator].eval_start_offset``), metres. The start
+pose puts the camera centre on the line's left edge; with the largest heading too, the edge
+starts at most 10 mm + 4 cm x sin 30 deg = 30 mm from the image centre, well inside the
+footprint's 57 mm half-width: the line is in view at every start (docs/WORLD.md, "World
+fidelity")."""
+MAX_START_HEADING_DEG = 30.0
+"""Largest world ``start_heading_deg`` (and ``[evaluator].eval_start_heading_deg``), degrees:
+beyond it the camera, 4 cm ahead of the axle, swings the line towards the image border before
+the robot has moved."""
 
 
 class ConfigError(ValueError):

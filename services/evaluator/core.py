@@ -12,6 +12,7 @@ its stats file.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import time
 from collections.abc import Callable
@@ -45,7 +46,7 @@ from services.evaluator.consistency import (
     snapshot_problem,
 )
 from services.evaluator.jobs import EvalJob
-from services.evaluator.metrics import EpisodeTracker, episodes_csv
+from services.evaluator.metrics import EpisodeTracker, TrainCurve, episodes_csv
 from services.evaluator.plan import Cell, CellResult, EvalPlan, eval_env, eval_seed, job_name
 from services.evaluator.recording import RunRecorder
 from services.evaluator.results import (
@@ -109,7 +110,7 @@ class EvaluatorCore:
         self.train_last_seq = -1
         """The last training frame taken (in seq order)."""
         self.train_episodes = EpisodeTracker()
-        self.plan = EvalPlan(settings.eval_steps, settings.matrix, settings.curve_steps)
+        self.plan = self._new_plan()
         self.plan.add_policy(0, 0)  # version 0 is the untrained policy, announced at start
         self.snapshot_cache: dict[int, PolicySnapshot] = {}
         """Snapshots fetched and found to be the announced ones (not checkpointed: a restarted
@@ -316,6 +317,7 @@ class EvaluatorCore:
             snapshot.kind, snapshot.metadata, snapshot.weights, seed=self.settings.seed
         )
         env = eval_env(cell)
+        overrides = {**setting["overrides"], **self.plan.eval_overrides}
         job = EvalJob(
             name=job_name(cell, setting["track"]),
             subtask=cell.column,
@@ -332,7 +334,7 @@ class EvaluatorCore:
                 op="open",
                 env=env,
                 track=setting["track"],
-                overrides=setting["overrides"],
+                overrides=overrides,
                 seed=eval_seed(self.settings.seed, cell),
             )
         )
@@ -391,37 +393,44 @@ class EvaluatorCore:
         if cell.row < 0:
             self.curve.append(curve_point(cell, job.stats))
         else:
-            self.plan.record(
-                cell, CellResult(job.version, job.steps, job.stats, list(job.actions.counts))
-            )
-            if self.recorder is not None:
-                self.recorder.log_eval_summary(job.name, list(job.actions.counts))
-            if self.run_dir is not None:
+            result = self.plan.record(cell, job.stats, list(job.actions.counts))
+            if self.run_dir is not None and cell.block == 0:
                 trace = trace_document(cell, job.setting, job.deviation_trace, job.action_trace)
                 path = self.run_dir / "traces" / f"r{cell.row}-s{cell.column}.json"
                 atomic_write_json(path, trace)
-            if cell.row == cell.column + 1:
-                self._publish_last_policy(cell, job)
+            if result is not None:
+                self._cell_finished(cell, result)
         self.job = self.cell = None
         self.checkpoint()
 
-    def _publish_last_policy(self, cell: Cell, job: EvalJob) -> None:
-        s = job.stats.as_dict()
+    def _cell_finished(self, cell: Cell, result: CellResult) -> None:
+        """A matrix cell's last block is in: its summary, and the last-policy result of the
+        sub-task it is the own cell of (a revisited setting's is its first column's cell)."""
+        if self.recorder is not None:
+            name = job_name(
+                dataclasses.replace(cell, block=0), self.plan.settings[cell.column]["track"]
+            )
+            self.recorder.log_eval_summary(name, list(result.action_counts))
+        if self.plan.own(cell.row, cell.column):
+            self._publish_last_policy(cell.row - 1, result)
+
+    def _publish_last_policy(self, subtask: int, cell: CellResult) -> None:
+        s = cell.stats.as_dict()
         result = EvalResult(
-            subtask=cell.column,
-            policy_version=job.version,
-            setting=job.setting,
-            eval_steps=job.steps,
+            subtask=subtask,
+            policy_version=cell.version,
+            setting=self.plan.settings[subtask],
+            eval_steps=cell.steps,
             sum_reward=float(s["sum_reward"]),
             episodes=int(s["episodes"]),
             mean_episode_return=float(s["mean_episode_return"]),
             reward_per_step=float(s["reward_per_step"]),
-            action_counts=list(job.actions.counts),
+            action_counts=list(cell.action_counts),
         )
         self.emit(result)
         self.log.info(
             "sub-task %d last policy: sum %.2f, %.4f per step",
-            cell.column,
+            subtask,
             result.sum_reward,
             result.reward_per_step,
         )
@@ -449,6 +458,7 @@ class EvaluatorCore:
             self.train_steps += 1
         sub = self._subtask(frame.subtask)
         sub.history.add(frame)
+        sub.curve.add(frame)
         episode = self.train_episodes.add(frame)
         rec = self.recorder
         if rec is not None:
@@ -482,8 +492,30 @@ class EvaluatorCore:
 
     def _subtask(self, index: int) -> SubtaskResult:
         if index not in self.subtasks:
-            self.subtasks[index] = SubtaskResult(index=index, track="?", train_steps=0)
+            curve = TrainCurve(self.settings.curve_window)
+            self.subtasks[index] = SubtaskResult(index=index, track="?", train_steps=0,
+                                                 curve=curve)  # fmt: skip
         return self.subtasks[index]
+
+    def _new_plan(self) -> EvalPlan:
+        """The plan of this run's evaluator settings, none of it known yet."""
+        s = self.settings
+        return EvalPlan(s.eval_steps, s.matrix, s.curve_steps, s.eval_blocks, s.eval_overrides())
+
+    def _settings_problem(self, plan: EvalPlan, subtasks: dict[int, SubtaskResult]) -> str | None:
+        """What a loaded plan and sub-tasks were made with that these settings would not make:
+        evaluations or windows of another size would mix in the results."""
+        mine = self._new_plan()
+        fields = ("eval_steps", "matrix", "curve_steps", "eval_blocks", "eval_overrides")
+        for name in fields:
+            theirs, ours = getattr(plan, name), getattr(mine, name)
+            if theirs != ours:
+                return f"its {name} is {theirs!r}, this evaluator's {ours!r}"
+        for i, sub in subtasks.items():
+            if sub.curve.window != self.settings.curve_window:
+                return (f"sub-task {i}'s training curve has windows of {sub.curve.window} "
+                        f"steps, this evaluator's {self.settings.curve_window}")  # fmt: skip
+        return None
 
     def _curve_versions(self) -> set[int]:
         """Versions with a learning-curve point, waiting or done (derived from checkpointed
@@ -574,6 +606,9 @@ class EvaluatorCore:
         if d["run"] != self._fingerprint():
             raise statefile.refuse(label, f"written for another run ({d['run']}, this is "
                                           f"{self._fingerprint()})")  # fmt: skip
+        problem = self._settings_problem(plan, subtasks)
+        if problem is not None:
+            raise statefile.refuse(label, f"written with other evaluator settings: {problem}")
         self.train_wall_prior_s = values.pop("train_wall_s")
         for name, value in values.items():
             setattr(self, name, value)

@@ -94,6 +94,68 @@ class PhaseStats:
         }
 
 
+CURVE_WINDOW = 500
+"""Default training steps per window of a training curve (``[evaluator].curve_window``)."""
+
+
+@dataclass
+class TrainCurve:
+    """A sub-task's training reward per step and line losses over consecutive windows of
+    ``window`` training steps (of the frames taken, in order).
+
+    :param window: training steps per window.
+    """
+
+    window: int = CURVE_WINDOW
+    points: list[list[Any]] = field(default_factory=list)
+    """``[window_end_step, reward_per_step, terminations]`` of each full window; the end step
+    counts the sub-task's training steps from 1."""
+    current: PhaseStats = field(default_factory=PhaseStats)
+    """The window being filled."""
+
+    def add(self, frame: Frame) -> None:
+        """Count a frame (a first frame carries no step)."""
+        if frame.first:
+            return
+        self.current.add(frame)
+        if self.current.steps == self.window:
+            self.points.append(self._point())
+            self.current = PhaseStats()
+
+    def as_list(self) -> list[list[Any]]:
+        """Every window's point, the last partial one included (its end step says its length)."""
+        return [*self.points, self._point()] if self.current.steps else list(self.points)
+
+    def _point(self) -> list[Any]:
+        w = self.current
+        end = len(self.points) * self.window + w.steps
+        return [end, w.sum_reward / w.steps, w.terminations]
+
+    def to_data(self) -> dict[str, Any]:
+        """The windows so far and the open one, as plain data."""
+        return {"window": self.window, "points": [list(p) for p in self.points],
+                "current": self.current.to_data()}  # fmt: skip
+
+    @classmethod
+    def from_data(cls, data: Any) -> TrainCurve:
+        """Inverse of :meth:`to_data`.
+
+        :raises ValueError: malformed data, or windows that do not follow each other.
+        """
+        d = expect_dict(data, ("window", "points", "current"), "train_curve")
+        window = expect(d["window"], int, "train_curve.window")
+        if window < 1:
+            raise ValueError(f"train_curve.window: at least 1, got {window}")
+        points = [expect_record(p, (int, float, int), "train_curve.points[]")
+                  for p in expect(d["points"], list, "train_curve.points")]  # fmt: skip
+        if [p[0] for p in points] != [window * (k + 1) for k in range(len(points))]:
+            raise ValueError("train_curve.points: the windows do not follow each other")
+        current = PhaseStats.from_data(d["current"])
+        if not 0 <= current.steps < window:
+            raise ValueError(f"train_curve.current: {current.steps} steps in a window of {window}")
+        return cls(window, points, current)
+
+
 @dataclass
 class EpisodeTracker:
     """Cuts a frame stream into episodes (Sigma_e, length)."""

@@ -1,8 +1,11 @@
-"""``results.json``: the run's figures in the paper's shape (schema ``trackshift.results/2``).
+"""``results.json``: the run's figures in the paper's shape (schema ``trackshift.results/3``).
 
-Version 2 keeps every field of version 1 and adds the task x policy matrix (``settings``,
+Version 2 kept every field of version 1 and added the task x policy matrix (``settings``,
 ``matrix``), the forgetting and transfer derived from it (``transfer``, docs/METRICS.md) and the
-learning curve of periodic evaluations (``learning_curve``).
+learning curve of periodic evaluations (``learning_curve``). Version 3 keeps every field of
+version 2 and adds each cell's blocks and standard error (``matrix_blocks``, ``matrix_se``),
+which column's evaluation each column is (``setting_of_column``) and the training curve
+(``train_curve``).
 
 ``overall`` sums the sub-tasks' ``sum_reward`` as the paper's tables do, and also gives the mean
 episode return and reward per step over all phases, so phases of different length compare.
@@ -16,11 +19,11 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from services.common.statefile import expect, expect_dict
-from services.evaluator.metrics import PhaseStats
+from services.evaluator.metrics import PhaseStats, TrainCurve
 from services.evaluator.plan import Cell, EvalPlan
 from services.evaluator.transfer import transfer_metrics
 
-SCHEMA = "trackshift.results/2"
+SCHEMA = "trackshift.results/3"
 
 
 @dataclass
@@ -36,6 +39,8 @@ class SubtaskResult:
     eval_steps: int = 0
     policy_version: int | None = None
     action_counts: list[int] | None = None
+    curve: TrainCurve = field(default_factory=TrainCurve)
+    """The training curve (``train_curve`` in results.json)."""
 
     def to_data(self) -> dict[str, Any]:
         """As plain data (the overrides are already: they come from sub-task events)."""
@@ -49,6 +54,7 @@ class SubtaskResult:
             "eval_steps": self.eval_steps,
             "policy_version": self.policy_version,
             "action_counts": self.action_counts,
+            "train_curve": self.curve.to_data(),
         }
 
     @classmethod
@@ -58,7 +64,7 @@ class SubtaskResult:
         :raises ValueError: malformed data.
         """
         names = ("index", "track", "train_steps", "overrides", "history", "last_policy",
-                 "eval_steps", "policy_version", "action_counts")  # fmt: skip
+                 "eval_steps", "policy_version", "action_counts", "train_curve")  # fmt: skip
         d = expect_dict(data, names, "subtask")
         counts = expect(d["action_counts"], (list, type(None)), "subtask.action_counts")
         for c in counts or []:
@@ -74,6 +80,7 @@ class SubtaskResult:
             eval_steps=expect(d["eval_steps"], int, "subtask.eval_steps"),
             policy_version=expect(d["policy_version"], (int, type(None)), "subtask.policy_version"),
             action_counts=counts,
+            curve=TrainCurve.from_data(d["train_curve"]),
         )
 
 
@@ -157,22 +164,19 @@ def results_table(results: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def matrix_fields(plan: Any, n: int) -> dict[str, Any]:
-    """The version-2 fields from a finished :class:`~services.evaluator.plan.EvalPlan`.
+def matrix_fields(plan: EvalPlan, n: int) -> dict[str, Any]:
+    """The matrix fields from a finished :class:`~services.evaluator.plan.EvalPlan`.
 
-    Cells the plan did not want (``matrix = false``) are None; ``transfer`` needs the full matrix.
+    Every column has its cells, a revisited setting's read from its first column. Cells the
+    plan did not want (``matrix = false``) are None; ``transfer`` needs the full matrix.
     """
     rows = range(n + 1)
     cols = range(n)
+    cells = [[plan.result(r, c) for c in cols] for r in rows]
 
     def grid(metric: str) -> list[list[float | None]]:
-        return [
-            [
-                plan.done[(r, c)].stats.as_dict()[metric] if (r, c) in plan.done else None
-                for c in cols
-            ]
-            for r in rows
-        ]
+        return [[None if cell is None else cell.stats.as_dict()[metric] for cell in row]
+                for row in cells]  # fmt: skip
 
     rps = grid("reward_per_step")
     known = [[v for v in row if v is not None] for row in rps]
@@ -180,13 +184,19 @@ def matrix_fields(plan: Any, n: int) -> dict[str, Any]:
     transfer = transfer_metrics(known) if full else None
     return {
         "settings": [{"index": c, **plan.settings[c]} for c in cols],
+        "setting_of_column": [plan.first_of(c) for c in cols],
         "matrix": {
             "rows": [{"policy_version": plan.rows.get(r), "after_subtask": r - 1} for r in rows],
             "reward_per_step": rps,
             "sum_reward": grid("sum_reward"),
             "line_losses": grid("line_losses"),
             "eval_steps": plan.eval_steps,
+            "eval_blocks": plan.eval_blocks,
+            "block_steps": plan.block_steps,
+            "eval_overrides": dict(plan.eval_overrides),
         },
+        "matrix_se": [[None if c is None else c.standard_error() for c in row] for row in cells],
+        "matrix_blocks": [[None if c is None else c.block_values() for c in row] for row in cells],
         "transfer": transfer,
     }
 
@@ -201,7 +211,8 @@ def assemble_results(
     **extra: Any,
 ) -> dict[str, Any]:
     """The results document of a finished run: each sub-task with its own policy's evaluation
-    (matrix cell (i + 1, i)), the matrix fields and ``extra``.
+    (matrix cell (i + 1, i), a revisited setting's from its first column), the matrix fields,
+    the training curves and ``extra``.
 
     :param run_id: the run's id.
     :param preset: the learner preset.
@@ -214,7 +225,9 @@ def assemble_results(
     """
     subs = []
     for i in range(n):
-        cell = plan.done[(i + 1, i)]
+        cell = plan.result(i + 1, i)
+        if cell is None:
+            raise KeyError(f"sub-task {i}: its own policy's evaluation is not done")
         subs.append(
             dataclasses.replace(
                 subtasks[i],
@@ -224,7 +237,10 @@ def assemble_results(
                 action_counts=list(cell.action_counts),
             )
         )
-    return build_results(run_id, preset, seed, subs, **matrix_fields(plan, n), **extra)
+    curves = {"train_curve": [subtasks[i].curve.as_list() for i in range(n)],
+              "train_curve_window": subtasks[0].curve.window if n else None}  # fmt: skip
+    return build_results(run_id, preset, seed, subs, **matrix_fields(plan, n), **curves,
+                         **extra)  # fmt: skip
 
 
 def curve_point(cell: Cell, stats: PhaseStats) -> dict[str, Any]:

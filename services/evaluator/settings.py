@@ -7,6 +7,8 @@ from typing import Any
 
 from services.common.config_file import (
     EVALUATOR_KEYS,
+    MAX_START_HEADING_DEG,
+    MAX_START_OFFSET,
     MAX_STEPS,
     ConfigError,
     check_keys,
@@ -43,6 +45,25 @@ class EvaluatorSettings:
     schedule: ScheduleFacts | None = None
     """The training schedule, resolved as the simulator resolves it: sub-task events, policy
     announcements and snapshots that contradict it are refused. None: not known, believed."""
+    eval_blocks: int = 1
+    """Blocks a matrix cell's ``eval_steps`` are split into, each on a freshly opened env (a
+    new episode, wheel bias and start pose): the cell's standard error comes from them."""
+    eval_start_offset: float = 0.0
+    """World ``start_offset`` of every evaluation env (metres; 0: the setting's own)."""
+    eval_start_heading_deg: float = 0.0
+    """World ``start_heading_deg`` of every evaluation env (degrees; 0: the setting's own)."""
+    curve_window: int = 500
+    """Training steps per window of the training curve (``train_curve`` in results.json)."""
+
+    def eval_overrides(self) -> dict[str, float]:
+        """The world overrides laid over every evaluation env's setting: only those that are
+        on, so an evaluator without them opens exactly the settings' envs."""
+        out = {}
+        if self.eval_start_offset > 0:
+            out["start_offset"] = self.eval_start_offset
+        if self.eval_start_heading_deg > 0:
+            out["start_heading_deg"] = self.eval_start_heading_deg
+        return out
 
 
 def resolve(doc: dict[str, Any]) -> EvaluatorSettings:
@@ -65,6 +86,29 @@ def resolve(doc: dict[str, Any]) -> EvaluatorSettings:
     if not isinstance(matrix, bool):
         raise ConfigError(f"[evaluator].matrix: must be true or false, got {matrix!r}")
     curve = integer(ev.get("curve_steps", 1000), "[evaluator].curve_steps", 0, MAX_STEPS)
+    blocks = integer(ev.get("eval_blocks", 1), "[evaluator].eval_blocks", 1, MAX_STEPS)
+    if steps % blocks:
+        raise ConfigError.of_field(
+            "[evaluator].eval_blocks",
+            f"must divide [experiment].eval_steps ({steps}) into equal blocks, got {blocks}",
+        )
+    offset = _number(ev, "eval_start_offset", MAX_START_OFFSET)
+    heading = _number(ev, "eval_start_heading_deg", MAX_START_HEADING_DEG)
+    window = integer(ev.get("curve_window", 500), "[evaluator].curve_window", 1, MAX_STEPS)
     return EvaluatorSettings(
-        preset, seed, steps, matrix, curve, record, train_envs(doc), schedule_facts(doc)
-    )
+        preset, seed, steps, matrix, curve, record, train_envs(doc), schedule_facts(doc),
+        eval_blocks=blocks, eval_start_offset=offset, eval_start_heading_deg=heading,
+        curve_window=window,
+    )  # fmt: skip
+
+
+def _number(ev: dict[str, Any], key: str, top: float) -> float:
+    """``[evaluator].<key>`` (default 0): a number in [0, top].
+
+    :raises ConfigError: naming the field and the range.
+    """
+    value = ev.get(key, 0.0)
+    number = isinstance(value, int | float) and not isinstance(value, bool)
+    if not number or not 0 <= value <= top:  # NaN fails the comparison too
+        raise ConfigError.of_field(f"[evaluator].{key}", f"a number in 0..{top:g}, got {value!r}")
+    return float(value)

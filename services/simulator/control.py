@@ -14,13 +14,8 @@ from collections.abc import Collection, Mapping
 from typing import Any
 
 from protocol.keys import TRAIN_ENV, is_eval_env_id
-from services.simulator.world import (
-    FIELDS,
-    MAX_START_HEADING_DEG,
-    MAX_START_OFFSET,
-    WorldConfig,
-    apply_overrides,
-)
+from services.common.config_file import MAX_START_HEADING_DEG, MAX_START_OFFSET
+from services.simulator.world import FIELDS, WorldConfig, apply_overrides
 
 MAX_EVAL_ENVS = 16
 """Evaluation envs open at once (the evaluator drives one at a time; a restart may leave one)."""

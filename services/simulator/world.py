@@ -14,6 +14,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
+from services.common.config_file import MAX_START_HEADING_DEG, MAX_START_OFFSET
 from services.simulator.scenes import SCENES
 
 
@@ -101,16 +102,6 @@ MAX_LATENCY_STEPS = 100
 """Largest ``latency_steps`` (20 s of delay: far beyond any real loop)."""
 MAX_SUBSTEPS = 1000
 """Largest ``substeps`` (0.2 ms physics steps; more would only slow the simulator down)."""
-MAX_START_OFFSET = 0.01
-"""Largest ``start_offset``, metres. The start pose puts the camera centre on the line's left
-edge; with the largest heading too, the edge starts at most 10 mm + 4 cm x sin 30 deg = 30 mm
-from the image centre, well inside the footprint's 57 mm half-width: the line is in view at
-every start (docs/WORLD.md, "World fidelity")."""
-MAX_START_HEADING_DEG = 30.0
-"""Largest ``start_heading_deg``: beyond it the camera, 4 cm ahead of the axle, swings the line
-towards the image border before the robot has moved."""
-
-
 def _int(key: str, value: Any, minimum: int, maximum: int) -> int:
     if isinstance(value, bool) or not isinstance(value, int) or not minimum <= value <= maximum:
         raise ValueError(

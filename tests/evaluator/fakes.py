@@ -82,6 +82,7 @@ class _EvalEnv:
     step: int = 0
     episode: int = 0
     episode_step: int = 0
+    phase: float = 0.0
 
 
 @dataclass
@@ -92,10 +93,13 @@ class StubSimulator:
 
     :param refuse: opens refused before the first one granted.
     :param episode_len: steps of an eval episode.
+    :param seeded: the frames' deviations depend on the env's seed too (as a world's do), so
+        envs opened with other seeds are driven differently.
     """
 
     refuse: int = 0
     episode_len: int = 6
+    seeded: bool = False
     requests: list[EnvControl] = field(default_factory=list)
     pending: list[Frame] = field(default_factory=list)
     """Frames published and not yet delivered."""
@@ -109,6 +113,8 @@ class StubSimulator:
                 self.refuse -= 1
                 return EnvControlReply(env=request.env, ok=False, error="no room (stub)")
             env = self.envs[request.env] = _EvalEnv()
+            if self.seeded:
+                env.phase = float(request.seed % 1000)
             self._publish(request.env, env, 0.0, first=True)
         elif request.op == "close":
             self.envs.pop(request.env, None)
@@ -138,7 +144,7 @@ class StubSimulator:
                       episode_step=env.episode_step, image=IMAGE, reward=reward,
                       terminated=flags.get("terminated", False), truncated=False,
                       first=flags.get("first", False), subtask_end=False,
-                      deviation=50.0 + 45.0 * math.sin(env.seq), pose=(0.0, 0.0, 0.0),
+                      deviation=50.0 + 45.0 * math.sin(env.seq + env.phase), pose=(0.0, 0.0, 0.0),
                       progress=0.0, sim_time=0.2 * env.step)  # fmt: skip
         self.pending.append(frame)
         env.seq += 1

@@ -78,7 +78,7 @@ def test_a_run_from_the_stream_and_the_announcements_to_results_json(tmp_path: P
     core.close()
     assert path == str(tmp_path / "results.json")
     results = json.loads(Path(path).read_text())
-    assert results["schema"] == "trackshift.results/2" and results["seed"] == SEED
+    assert results["schema"] == "trackshift.results/3" and results["seed"] == SEED
     subs = results["subtasks"]
     assert [s["track"] for s in subs] == ["straight", "zero"]
     assert [s["history"]["steps"] for s in subs] == [30, 30]

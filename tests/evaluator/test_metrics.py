@@ -94,7 +94,7 @@ def test_results_overall_is_the_sum_of_subtasks() -> None:
         h, lp = PhaseStats(r * 10, 100, 4), PhaseStats(r, 10, 1)
         subs.append(SubtaskResult(i, "t", 100, history=h, last_policy=lp, eval_steps=10))
     res = build_results("run", "qtable", 1, subs)
-    assert res["schema"] == "trackshift.results/2"
+    assert res["schema"] == "trackshift.results/3"
     assert res["overall"]["history"]["sum_reward"] == pytest.approx(-5.0)
     assert res["overall"]["last_policy"]["sum_reward"] == pytest.approx(-0.5)
     assert res["overall"]["history"]["reward_per_step"] == pytest.approx(-5.0 / 300)

@@ -13,7 +13,7 @@ pytestmark = [pytest.mark.slow, pytest.mark.timeout(600)]
 
 
 def check_schema(results: dict) -> None:
-    assert results["schema"] == "trackshift.results/2"
+    assert results["schema"] == "trackshift.results/3"
     assert [s["track"] for s in results["subtasks"]] == ["straight", "zero", "slalom"]
     for s in results["subtasks"]:
         assert s["train_steps"] == 3000

@@ -8,15 +8,11 @@ import math
 import numpy as np
 import pytest
 
+from services.common.config_file import MAX_START_HEADING_DEG, MAX_START_OFFSET
 from services.simulator.control import Refused, check_open
 from services.simulator.sim import Simulation
 from services.simulator.tracks import known_tracks
-from services.simulator.world import (
-    MAX_START_HEADING_DEG,
-    MAX_START_OFFSET,
-    apply_overrides,
-    named_world,
-)
+from services.simulator.world import apply_overrides, named_world
 
 VARIED = {"start_offset": MAX_START_OFFSET, "start_heading_deg": MAX_START_HEADING_DEG}
 

@@ -1,7 +1,8 @@
 """Finding and loading run directories for ``trackshift report``.
 
 A run directory is what ``trackshift up --run-dir DIR`` writes: ``config.json``, ``results.json``
-(schema ``trackshift.results/1`` or ``/2``), ``episodes.csv`` and, from schema 2 on, ``traces/``.
+(schema ``trackshift.results/1``, ``/2`` or ``/3``), ``episodes.csv`` and, from schema 2 on,
+``traces/``.
 Each argument of the report is a run directory or a directory holding run directories at any
 depth. Anything that cannot be reported is named with a reason (:class:`Skipped`) instead of
 stopping the report: a partial run (no results.json yet), a foreign results.json, a broken file.
@@ -20,7 +21,7 @@ from typing import Any
 from protocol.actions import N_ACTIONS
 from trackshift.run.rundir import CONFIG, EPISODES, RESULTS, RUN_FOLDERS, TRACES, is_run_dir
 
-SCHEMAS = {"trackshift.results/1": 1, "trackshift.results/2": 2}
+SCHEMAS = {"trackshift.results/1": 1, "trackshift.results/2": 2, "trackshift.results/3": 3}
 PHASE_KEYS = ("sum_reward", "episodes", "mean_episode_return", "reward_per_step", "steps")
 EPISODE_HEADER = ["subtask", "episode", "start_step", "length", "return", "end"]
 EPISODE_ENDS = ("terminated", "truncated", "open")
@@ -178,7 +179,7 @@ def _phase(doc: Any, where: str) -> None:
 
 
 def check_results(doc: Any) -> int:
-    """Validate a results document; returns its schema version (1 or 2).
+    """Validate a results document; returns its schema version (1, 2 or 3).
 
     :param doc: the parsed ``results.json``.
     :raises RunError: naming the first bad field.
@@ -222,6 +223,8 @@ def check_results(doc: Any) -> int:
     version = SCHEMAS[schema]
     if version >= 2:
         _check_matrix_field(doc.get("matrix"), len(subs))
+    if version >= 3:
+        _check_version3_fields(doc, len(subs))
     return version
 
 
@@ -244,6 +247,39 @@ def _check_matrix_field(matrix: Any, n: int) -> None:
                     f"results.json: matrix.reward_per_step[{r}][{c}] must be a finite number "
                     f"or null, got {v!r}"
                 )
+
+
+def _check_version3_fields(doc: dict[str, Any], n: int) -> None:
+    """``setting_of_column``, ``matrix_se``, ``matrix_blocks`` and ``train_curve``: present and
+    of the matrix's shape (their values are the evaluator's; only their form is checked)."""
+    firsts = doc.get("setting_of_column")
+    if (
+        not isinstance(firsts, list)
+        or len(firsts) != n
+        or any(isinstance(f, bool) or not isinstance(f, int) or not 0 <= f <= c
+               for c, f in enumerate(firsts))
+    ):  # fmt: skip
+        raise RunError(
+            f"results.json: setting_of_column must be {n} column indices, each at most its own"
+        )
+    for name in ("matrix_se", "matrix_blocks"):
+        grid = doc.get(name)
+        if not isinstance(grid, list) or len(grid) != n + 1:
+            raise RunError(f"results.json: {name} must have {n + 1} rows (v0 + {n})")
+        for r, row in enumerate(grid):
+            if not isinstance(row, list) or len(row) != n:
+                raise RunError(f"results.json: {name}[{r}] must have {n} columns")
+    curve = doc.get("train_curve")
+    if not isinstance(curve, list) or len(curve) != n:
+        raise RunError(f"results.json: train_curve must have {n} sub-tasks")
+    for i, points in enumerate(curve):
+        if not isinstance(points, list) or not all(
+            isinstance(p, list) and len(p) == 3 for p in points
+        ):
+            raise RunError(
+                f"results.json: train_curve[{i}] must be [end step, reward per step, line "
+                "losses] points"
+            )
 
 
 def read_episodes(path: Path) -> list[Episode]:
