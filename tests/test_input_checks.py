@@ -30,6 +30,7 @@ from protocol.session import (
     zenoh_config,
 )
 from services.common.config_file import (
+    EVALUATOR_KEYS,
     EXPERIMENT_KEYS,
     MAX_SEED,
     MAX_STEPS,
@@ -115,6 +116,15 @@ def test_the_resolved_document_has_only_known_experiment_keys() -> None:
     resolve_experiment(exp.document)  # config.json reads back
 
 
+def test_the_resolved_document_carries_every_evaluator_setting() -> None:
+    evaluator = {"eval_blocks": 4, "eval_start_offset": 0.002, "eval_start_heading_deg": 5,
+                 "curve_window": 64, "matrix": False, "curve_steps": 0,
+                 "record": False}  # fmt: skip
+    exp = resolve_experiment({"experiment": {"eval_steps": 40}, "evaluator": evaluator})
+    assert set(exp.document["evaluator"]) == set(EVALUATOR_KEYS)
+    assert resolve_experiment(exp.document).evaluator == exp.evaluator
+
+
 # -- integers -------------------------------------------------------------------------------
 
 
@@ -132,6 +142,8 @@ def test_seed_is_checked_as_itself_before_the_run_id(seed: object) -> None:
         ("experiment", "checkpoint_every", 1, MAX_STEPS),
         ("experiment", "train_envs", 1, 64),
         ("evaluator", "curve_steps", 0, MAX_STEPS),
+        ("evaluator", "eval_blocks", 1, MAX_STEPS),
+        ("evaluator", "curve_window", 1, MAX_STEPS),
     ],
 )
 @pytest.mark.parametrize("kind", ["float", "bool", "below", "above", "huge"])

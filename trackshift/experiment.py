@@ -77,6 +77,10 @@ def resolve_experiment(doc: dict[str, Any]) -> Experiment:
             "matrix": evaluator.matrix,
             "curve_steps": evaluator.curve_steps,
             "record": evaluator.record,
+            "eval_blocks": evaluator.eval_blocks,
+            "eval_start_offset": evaluator.eval_start_offset,
+            "eval_start_heading_deg": evaluator.eval_start_heading_deg,
+            "curve_window": evaluator.curve_window,
         },
     }
     return Experiment(run_id, sim, learner, evaluator, document)

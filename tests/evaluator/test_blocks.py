@@ -22,6 +22,7 @@ from services.evaluator.settings import resolve
 from services.evaluator.transfer import transfer_metrics
 from tests.evaluator.fakes import Rig, StubSimulator, announce, subtask_event
 from tests.streams import frame_stream as train_stream
+from trackshift.report.runs import check_results
 
 SEED = 5
 INVERTED = {"scene": "inverted"}
@@ -237,6 +238,7 @@ def test_a_revisited_setting_is_evaluated_once_and_reported_for_every_column(
     }
     assert next(e for e in published if e.subtask == 2).setting == {"track": "straight",
                                                                      "overrides": {}}  # fmt: skip
+    assert check_results(results) == 3  # the report reads it
     if matrix:
         assert results["transfer"] == transfer_metrics(rps)
     else:

@@ -19,6 +19,17 @@ CASES = {
     "dqn-er": ("dqn-er", "", 60, 30),
     "dqn-agem": ("dqn-agem", "", 40, 20),
     "dqn-nsr": ("dqn-nsr", "", 40, 20),
+    # Blocks on freshly seeded envs, varied starts and a revisited setting.
+    "blocks": (
+        "qtable",
+        'schedule = "back"\n[evaluator]\neval_blocks = 3\n'
+        "eval_start_offset = 0.005\neval_start_heading_deg = 10.0\ncurve_window = 70\n"
+        '[schedules.back]\nsubtasks = [{ track = "straight", steps = 1 }, '
+        '{ track = "straight", steps = 1, overrides = { scene = "inverted" } }, '
+        '{ track = "straight", steps = 1 }]\n',
+        200,
+        60,
+    ),
 }
 """Two training envs over two simulator processes against one process:
 tests/integration/test_train_envs_run.py."""
@@ -50,6 +61,10 @@ def test_in_process_results_equal_the_zenoh_lockstep_runs(tmp_path: Path, case: 
     # Not vacuous: both trained and evaluated every sub-task the schedule has.
     assert all(t["train_steps"] > 0 and t["eval_steps"] > 0 for t in timing)
     assert len(over_zenoh["subtasks"]) == 3 and over_zenoh["matrix"]
+    if case == "blocks":
+        assert over_zenoh["setting_of_column"] == [0, 1, 0]
+        assert all(len(b) == 3 for row in over_zenoh["matrix_blocks"] for b in row)
+        assert [p[0] for p in over_zenoh["train_curve"][0]] == [70, 140, 200]
 
 
 @pytest.mark.timeout(120)

@@ -1,4 +1,5 @@
-"""Hand-written run directories (results.json /1 and /2, episodes.csv, traces) for report tests."""
+"""Hand-written run directories (results.json /1, /2 and /3, episodes.csv, traces) for report
+tests."""
 
 from __future__ import annotations
 
@@ -81,6 +82,13 @@ def results_doc(
             for i in range(n)
             for k in range(2)
         ]
+    if schema >= 3:
+        doc["setting_of_column"] = list(range(n))
+        doc["matrix_se"] = [[None] * n for _ in range(n + 1)]
+        doc["matrix_blocks"] = [[None if matrix is None else [matrix[r][c]] for c in range(n)]
+                                for r in range(n + 1)]  # fmt: skip
+        doc["train_curve"] = [[[train_steps, 0.1, 3]] for _ in range(n)]
+        doc["train_curve_window"] = train_steps
     return doc
 
 

@@ -1,0 +1,53 @@
+"""The report reads every results schema the evaluator has written: /1, /2 and /3 (the
+committed results are /2), and refuses a /3 document whose new fields are malformed."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from tests.report.fakes import results_doc, write_run
+from trackshift.report.make import make_report
+from trackshift.report.runs import RunError, check_results, load_runs
+
+ROOT = Path(__file__).resolve().parents[2]
+MATRIX = [[0.0, 0.1, -0.2], [0.4, 0.2, 0.0], [0.5, 0.45, 0.1], [0.1, 0.35, 0.4]]
+
+
+def test_runs_of_schemas_2_and_3_are_one_group(tmp_path: Path) -> None:
+    root = tmp_path / "runs"
+    write_run(root / "two", results_doc("dqn-er", 1, [3, 2, 1], [4, 3, 2], schema=2, matrix=MATRIX))
+    write_run(root / "three", results_doc("dqn-er", 2, [3, 2, 1], [4, 3, 2], schema=3,
+                                          matrix=MATRIX))  # fmt: skip
+    runs, skipped = load_runs([root])
+    assert skipped == [] and sorted(r.schema_version for r in runs) == [2, 3]
+    make_report([root], tmp_path / "report", figures=False)
+    md = (tmp_path / "report" / "tables.md").read_text()
+    assert "| dqn-er | 2 |" in md  # both runs averaged in one row
+
+
+def test_the_committed_results_still_load() -> None:
+    runs, skipped = load_runs([ROOT / "results"])
+    assert runs and all(r.schema_version == 2 for r in runs)
+    assert not [s for s in skipped if "schema" in s.reason]
+
+
+@pytest.mark.parametrize(
+    ("change", "says"),
+    [
+        ({"setting_of_column": [0, 2, 1]}, "setting_of_column"),
+        ({"setting_of_column": [0, 0]}, "setting_of_column"),
+        ({"matrix_se": [[None] * 3] * 3}, "matrix_se must have 4 rows"),
+        ({"matrix_blocks": [[None] * 2] * 4}, r"matrix_blocks\[0\] must have 3 columns"),
+        ({"train_curve": None}, "train_curve must have 3"),
+        ({"train_curve": [[[1, 0.1]], [], []]}, r"train_curve\[0\]"),
+    ],
+)
+def test_a_malformed_version_3_field_is_named(change: dict[str, Any], says: str) -> None:
+    doc = results_doc("dqn-er", 1, [3, 2, 1], [4, 3, 2], schema=3, matrix=MATRIX)
+    assert check_results(doc) == 3
+    doc.update(change)
+    with pytest.raises(RunError, match=says):
+        check_results(doc)
