@@ -102,6 +102,8 @@ MAX_LATENCY_STEPS = 100
 """Largest ``latency_steps`` (20 s of delay: far beyond any real loop)."""
 MAX_SUBSTEPS = 1000
 """Largest ``substeps`` (0.2 ms physics steps; more would only slow the simulator down)."""
+
+
 def _int(key: str, value: Any, minimum: int, maximum: int) -> int:
     if isinstance(value, bool) or not isinstance(value, int) or not minimum <= value <= maximum:
         raise ValueError(
