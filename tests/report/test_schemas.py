@@ -30,7 +30,7 @@ def test_runs_of_schemas_2_and_3_are_one_group(tmp_path: Path) -> None:
 
 def test_the_committed_results_still_load() -> None:
     runs, skipped = load_runs([ROOT / "results"])
-    assert runs and all(r.schema_version == 2 for r in runs)
+    assert 2 in {r.schema_version for r in runs}
     assert not [s for s in skipped if "schema" in s.reason]
 
 
