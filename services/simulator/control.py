@@ -14,6 +14,7 @@ from collections.abc import Collection, Mapping
 from typing import Any
 
 from protocol.keys import TRAIN_ENV, is_eval_env_id
+from services.common.config_file import MAX_START_HEADING_DEG, MAX_START_OFFSET
 from services.simulator.world import FIELDS, MIX_KEYS, WorldConfig, mix_worlds, split_mix
 
 MAX_EVAL_ENVS = 16
@@ -27,6 +28,8 @@ BOUNDS: dict[str, float] = {
     "wheel_bias": 1.0,
     "camera_noise": 255.0,
     "motor_gains": 10.0,
+    "start_offset": MAX_START_OFFSET,
+    "start_heading_deg": MAX_START_HEADING_DEG,
 }
 """Upper bounds of the numeric world overrides in a request (each also has its lower bound in
 ``world.apply_overrides``): beyond them a step costs without end (substeps, latency) or the

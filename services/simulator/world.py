@@ -14,6 +14,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
+from services.common.config_file import MAX_START_HEADING_DEG, MAX_START_OFFSET
 from services.simulator.scenes import SCENES
 
 
@@ -52,6 +53,13 @@ class WorldConfig:
     shift that changes what the image calls for, docs/WORLD.md "Schedules")."""
     scene: str = "default"
     """Name of the scene (line and floor colours, polarity): see ``scenes.SCENES``."""
+    start_offset: float = 0.0
+    """Metres; at each reset the robot starts U(-s, s) to the left of the track's start pose,
+    perpendicular to its heading (positive: to its left), so episodes do not all begin alike.
+    At most :data:`MAX_START_OFFSET`. 0 = off (nothing drawn)."""
+    start_heading_deg: float = 0.0
+    """Degrees; at each reset the start heading is turned by U(-h, h) about the axle. At most
+    :data:`MAX_START_HEADING_DEG`. 0 = off (nothing drawn)."""
 
 
 _WORLDS: dict[str, WorldConfig] = {
@@ -116,6 +124,12 @@ def _validate(key: str, value: Any) -> Any:
         if b >= 1:
             raise ValueError(f"world override {key!r}: must be < 1, got {value!r}")
         return b
+    if key in ("start_offset", "start_heading_deg"):
+        top = MAX_START_OFFSET if key == "start_offset" else MAX_START_HEADING_DEG
+        v = _nonneg(key, value)
+        if v > top:
+            raise ValueError(f"world override {key!r}: at most {top:g}, got {value!r}")
+        return v
     if key == "motor_gains":
         if isinstance(value, str | bytes) or not hasattr(value, "__len__") or len(value) != 2:
             raise ValueError(f"world override {key!r}: expected [left, right], got {value!r}")
