@@ -119,6 +119,7 @@ def test_a_request_is_bounded_too() -> None:
     with pytest.raises(Refused, match="at most 30"):
         check_open("eval-0", "zero", {"start_heading_deg": 90.0}, base=named_world("default"),
                    tracks={"zero"}, open_envs=[])  # fmt: skip
-    world = check_open("eval-0", "zero", VARIED, base=named_world("default"), tracks={"zero"},
-                       open_envs=[])  # fmt: skip
+    worlds, _ = check_open("eval-0", "zero", VARIED, base=named_world("default"),
+                           tracks={"zero"}, open_envs=[])  # fmt: skip
+    world = worlds[0]
     assert (world.start_offset, world.start_heading_deg) == (0.01, 30.0)
