@@ -12,6 +12,10 @@ from services.common.config_file import ConfigError
 MAX_PERIOD = 10**9
 """Largest period in steps (target copies, snapshots, checkpoints, re-scoring, references)."""
 
+MAX_MEMORY = 1_000_000
+"""Largest memory in transitions: a transition holds two frame stacks (3 kB with 3 frames), so
+10**6 of them are 3 GB."""
+
 
 def check_number(name: str, value: Any, minimum: float | None = None) -> float:
     """``value`` of field ``name``, checked to be a finite number >= ``minimum``.

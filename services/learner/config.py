@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING, Any
 
 from services.common.config_file import ConfigError
 from services.learner.agents import AGENTS
-from services.learner.checks import MAX_PERIOD, check_int, check_number
+from services.learner.checks import MAX_MEMORY, MAX_PERIOD, check_int, check_number
 from services.learner.epsilon import SCHEDULES
 from services.policy.observation import MAX_FRAME_STACK
 
@@ -27,8 +27,7 @@ INT_RANGES: dict[str, tuple[int, int]] = {
     "n_bins": (1, 10_000),
     "batch_size": (1, 4096),
     "repeat_update": (1, 100),
-    # A transition holds two frame stacks (3 kB with 3 frames): 10**6 of them are 3 GB.
-    "buffer_size": (1, 1_000_000),
+    "buffer_size": (1, MAX_MEMORY),
     "target_update_period": (1, MAX_PERIOD),
     "frame_stack": (1, MAX_FRAME_STACK),
     "torch_threads": (1, 256),

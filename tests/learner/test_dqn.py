@@ -177,11 +177,11 @@ def test_nan_loss_raises_divergence_error_and_keeps_weights():
 @pytest.mark.parametrize("preset", ["dqn-gem", "dqn-agem"])
 def test_reference_gradients_are_refreshed_every_reference_period_updates(preset, monkeypatch):
     agent = make_agent(small(preset, reference_period=3, repeat_update=3), seed=0)
-    strategy = agent.strategy
+    episodic = agent.strategy.episodic
     fresh = []
-    compute = strategy.compute_references
+    compute = episodic.compute_references
     monkeypatch.setattr(
-        strategy, "compute_references", lambda model: fresh.append(agent.updates) or compute(model)
+        episodic, "compute_references", lambda model: fresh.append(agent.updates) or compute(model)
     )
     rng = np.random.default_rng(0)
     agent.on_subtask_start(0)
@@ -201,7 +201,7 @@ def test_gem_agent_projects_after_first_subtask():
     agent.on_subtask_start(0)
     agent.reset(random_obs(rng))
     drive(agent, rng, 20)
-    assert agent.strategy.projections == 0  # no earlier sub-task yet
+    assert agent.strategy.episodic.projections == 0  # no earlier sub-task yet
     agent.on_subtask_start(1)
     drive(agent, rng, 30, start=20)
-    assert agent.strategy.projections > 0
+    assert agent.strategy.episodic.projections > 0

@@ -11,8 +11,10 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from services.learner.strategies.base import EpisodicMemory, register
-from services.learner.strategies.grads import get_flat_grad, loss_gradient, set_flat_grad
+from services.learner.replay import PartitionedMemory
+from services.learner.strategies.base import register
+from services.learner.strategies.episodic import EpisodicStrategy, Projection
+from services.learner.strategies.grads import loss_gradient
 
 
 def project_agem(g: torch.Tensor, g_ref: torch.Tensor) -> torch.Tensor:
@@ -27,22 +29,23 @@ def project_agem(g: torch.Tensor, g_ref: torch.Tensor) -> torch.Tensor:
     return g - (dot / torch.dot(g_ref, g_ref)) * g_ref
 
 
-@register("agem")
-class AGEM(EpisodicMemory):
-    """Per-sub-task memories; one pooled reference gradient; closed-form projection."""
+class AGEMProjection(Projection):
+    """A-GEM's rule (Chaudhry et al. 2019): one reference gradient of a sample of the whole
+    earlier memory pooled; the closed-form projection when the gradient conflicts with it."""
 
-    def compute_references(self, model: nn.Module) -> torch.Tensor | None:
-        batch = self.memory.sample_past(self.config.memory_batch_size)
+    def references(self, memory: PartitionedMemory, model: nn.Module) -> torch.Tensor | None:
+        batch = memory.sample_past(self.config.memory_batch_size)
         if batch is None:
             return None
         return loss_gradient(self.td_loss(batch).mean(), model).unsqueeze(0)
 
-    def after_backward(self, model: nn.Module) -> None:
-        refs = self.references(model)
-        if refs is None:
-            return
-        g = get_flat_grad(model)
+    def project(self, g: torch.Tensor, refs: torch.Tensor) -> torch.Tensor | None:
         projected = project_agem(g, refs[0])
-        if projected is not g:
-            set_flat_grad(model, projected)
-            self.projections += 1
+        return None if projected is g else projected
+
+
+@register("agem")
+class AGEM(EpisodicStrategy):
+    """Per-sub-task memories; one pooled reference gradient; closed-form projection."""
+
+    projection = AGEMProjection

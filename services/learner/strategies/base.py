@@ -27,10 +27,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from services.common.config_file import ConfigError
-from services.learner.checks import MAX_PERIOD, check_int
 from services.learner.registry import Registry
-from services.learner.replay import Batch, PartitionedMemory, Transition
+from services.learner.replay import Batch, Transition
 
 if TYPE_CHECKING:  # annotations only: the config imports the registries
     from services.learner.config import LearnerConfig
@@ -101,64 +99,6 @@ class Strategy:
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """Restore :meth:`state_dict`."""
-
-
-class EpisodicMemory(Strategy):
-    """Base of GEM and A-GEM: a memory split over the sub-tasks seen (M/t each), a partition
-    opened at each known onset, reference gradients of that memory (fresh every
-    ``reference_period`` updates, reused in between) and a count of projected updates. The two
-    differ in which reference gradients they take and how :meth:`after_backward` projects."""
-
-    @classmethod
-    def check_config(cls, config: LearnerConfig) -> None:
-        check_int("memory_batch_size", config.memory_batch_size, 0, 4096)
-        check_int("reference_period", config.reference_period, 1, MAX_PERIOD)
-        if config.buffer_size < 3:
-            raise ConfigError.of_field(
-                "buffer_size", "GEM/A-GEM split the memory over sub-tasks: use >= 3"
-            )
-
-    def __init__(self, config: LearnerConfig, rng: np.random.Generator, td_loss: TDLoss) -> None:
-        super().__init__(config, rng, td_loss)
-        self.memory = PartitionedMemory(config.buffer_size, self.frames, rng)
-        self.projections = 0
-        self._refs: torch.Tensor | None = None
-        self._ref_age = 0
-
-    def compute_references(self, model: nn.Module) -> torch.Tensor | None:
-        """Fresh reference gradients (k, P) of the memory, or None while it holds no past."""
-        raise NotImplementedError
-
-    def references(self, model: nn.Module) -> torch.Tensor | None:
-        """The reference gradients for this update: recomputed when ``reference_period`` updates
-        have used them (every update at period 1), else the cached ones."""
-        if self._refs is None or self._ref_age >= self.config.reference_period:
-            self._refs = self.compute_references(model)
-            self._ref_age = 0
-        self._ref_age += 1
-        return self._refs
-
-    def on_subtask_start(self, index: int) -> None:
-        self.memory.open(index)
-        self._refs = None  # the set of past sub-tasks changed
-
-    def on_transition(self, t: Transition) -> None:
-        self.memory.add(t)
-
-    def state_dict(self) -> dict[str, Any]:
-        return {
-            "memory": self.memory.state_dict(),
-            "projections": self.projections,
-            "refs": None if self._refs is None else self._refs.numpy().copy(),
-            "ref_age": self._ref_age,
-        }
-
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        self.memory.load_state_dict(state["memory"])
-        self.projections = int(state["projections"])
-        refs = state["refs"]
-        self._refs = None if refs is None else torch.from_numpy(np.asarray(refs, np.float32))
-        self._ref_age = int(state["ref_age"])
 
 
 STRATEGIES: Registry[type[Strategy]] = Registry("method")

@@ -23,8 +23,10 @@ import torch
 from torch import nn
 
 from services.learner.checks import check_number
-from services.learner.strategies.base import EpisodicMemory, register
-from services.learner.strategies.grads import get_flat_grad, loss_gradient, set_flat_grad
+from services.learner.replay import PartitionedMemory
+from services.learner.strategies.base import register
+from services.learner.strategies.episodic import EpisodicStrategy, Projection
+from services.learner.strategies.grads import loss_gradient
 
 if TYPE_CHECKING:  # annotations only: the config imports the registries
     from services.learner.config import LearnerConfig
@@ -52,31 +54,33 @@ def project_gem(
     return projected
 
 
-@register("gem")
-class GEM(EpisodicMemory):
-    """Per-sub-task memories; the update's gradient is projected when it conflicts with one."""
+class GEMProjection(Projection):
+    """GEM's rule (Lopez-Paz & Ranzato 2017): one reference gradient per earlier sub-task's
+    partition; the QP projection when the gradient conflicts with any of them."""
 
     @classmethod
     def check_config(cls, config: LearnerConfig) -> None:
-        super().check_config(config)
         check_number("memory_strength", config.memory_strength, minimum=0)
 
-    def compute_references(self, model: nn.Module) -> torch.Tensor | None:
-        past = self.memory.past()
+    def references(self, memory: PartitionedMemory, model: nn.Module) -> torch.Tensor | None:
+        past = memory.past()
         if not past:
             return None
         refs = []
         for part in past:
-            batch = self.memory.sample_partition(part, self.config.memory_batch_size)
+            batch = memory.sample_partition(part, self.config.memory_batch_size)
             refs.append(loss_gradient(self.td_loss(batch).mean(), model))
         return torch.stack(refs)
 
-    def after_backward(self, model: nn.Module) -> None:
-        mem = self.references(model)
-        if mem is None:
-            return
-        g = get_flat_grad(model)
-        if bool((mem @ g < 0).any()):
-            projected = project_gem(g.numpy(), mem.numpy(), self.config.memory_strength)
-            set_flat_grad(model, torch.from_numpy(projected))
-            self.projections += 1
+    def project(self, g: torch.Tensor, refs: torch.Tensor) -> torch.Tensor | None:
+        if not bool((refs @ g < 0).any()):
+            return None
+        projected = project_gem(g.numpy(), refs.numpy(), self.config.memory_strength)
+        return torch.from_numpy(projected)
+
+
+@register("gem")
+class GEM(EpisodicStrategy):
+    """Per-sub-task memories; the update's gradient is projected when it conflicts with one."""
+
+    projection = GEMProjection
