@@ -64,20 +64,24 @@ class LearnerConfig:
     """Gradient updates per environment step (paper: 1 without CL, 3 with CL)."""
     method: str = "er"
     """Replay / continual-learning method, a key of ``strategies.STRATEGIES``: "none", "er",
-    "gem", "agem", "nsr" (NSR+), "ewc" (online EWC on ER)."""
+    "gem", "agem", "nsr" (NSR+), "ewc" (online EWC on ER), "er-gem", "er-agem" (ER's mini-batch
+    projected as GEM's / A-GEM's against an episodic memory of ``episodic_size``)."""
     buffer_size: int = 10_000
     """Memory size M in transitions (paper: ER 10,000 / 30,000; GEM, A-GEM, NSR+ 1,000 / 3,000)."""
     memory_strength: float = 0.5
-    """GEM's margin: the lower bound on the dual variables of the projection QP (paper: 0.5)."""
+    """GEM's (and ER + GEM's) margin: the lower bound on the dual variables of the projection QP
+    (paper: 0.5)."""
     memory_batch_size: int = 32
-    """Transitions per GEM/A-GEM reference gradient (A-GEM: drawn from the whole memory; GEM: from
-    each past sub-task's partition); 0 = the whole memory/partition, as the original GEM. Not a
-    paper value: the paper does not say; 32 keeps a CL step within a few milliseconds."""
+    """Transitions per reference gradient of GEM, A-GEM and their ER variants (A-GEM: drawn from
+    the whole memory; GEM: from each past sub-task's partition); 0 = the whole memory/partition,
+    as the original GEM. Not a paper value: the paper does not say; 32 keeps a CL step within a
+    few milliseconds."""
     reference_period: int = 1
-    """GEM/A-GEM: updates between fresh reference gradients of the memory; the updates in between
-    reuse the last ones (1 = every update, the strict reading; 3 with ``repeat_update`` 3 = once
-    per environment step, the three updates of one transition sharing them). A sample's reference
-    gradient costs a batch-32 forward/backward, about 3x a batch-1 update: see docs/METHODS.md."""
+    """GEM, A-GEM and their ER variants: updates between fresh reference gradients of the memory;
+    the updates in between reuse the last ones (1 = every update, the strict reading; 3 with
+    ``repeat_update`` 3 = once per environment step, the three updates of one transition sharing
+    them). A sample's reference gradient costs a batch-32 forward/backward, about 3x a batch-1
+    update: see docs/METHODS.md."""
     replay_ratio: float = 1.0
     """NSR+: buffer samples mixed into each update, as a fraction of batch_size (paper: 1.0)."""
     nsr_rescore_period: int = 1

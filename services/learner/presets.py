@@ -5,7 +5,9 @@ the Q-tables (the brief's choice) and 1e-2 for every DQN: with plain SGD and rew
 <= 1, 1e-3 moves the network ten times more slowly, which 50,000 steps a sub-task cannot afford
 (see bench/learn_straight.py to compare). CL presets follow the paper's note that "Q-Tables and the
 CL methods use single samples per update": the current transition as a batch of 1, repeat update 3,
-memories of 1,000 transitions (a tenth of ER's 10,000).
+memories of 1,000 transitions (a tenth of ER's 10,000). ``dqn-online`` is that update with no
+memory at all (its ``buffer_size`` unused). ``er-agem`` and ``er-gem`` are ``dqn-er``'s update
+projected against an episodic memory of ``episodic_size`` 1,000 beside ER's 10,000 reservoir.
 
 Speedy Q-learning takes 0.1, the grid's other value: with a constant step of 1/2 its update
 a (TQ_prev - Q) + (1 - a)(TQ - TQ_prev) is (TQ - Q) / 2, exactly Watkins' with lr 0.5, so a
@@ -38,6 +40,10 @@ PRESETS: dict[str, LearnerConfig] = {
     "dqn-agem": _variant(_CL, method="agem"),
     "dqn-nsr": _variant(_CL, method="nsr"),
     "dqn-ewc": _variant(_ER, method="ewc"),
+    # the CL presets' update without a memory: fine-tuning, the lower bound of the benchmark
+    "dqn-online": _variant(_CL, method="none"),
+    "er-agem": _variant(_ER, method="er-agem"),
+    "er-gem": _variant(_ER, method="er-gem"),
 }
 """name -> config (unvalidated, method settings at their defaults); the values are shared, use
 :func:`get_preset` to get a private, validated copy."""

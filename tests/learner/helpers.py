@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from services.learner.config import LearnerConfig
+from services.learner.presets import PRESETS, get_preset
 from services.learner.replay import Transition
 from services.policy.observation import Observation
 
@@ -33,3 +35,17 @@ def drive(agent, rng: np.random.Generator, steps: int, start: int = 0) -> list[i
         if terminated:
             agent.reset(random_obs(rng))
     return actions
+
+
+def small_preset(preset: str, **overrides: object) -> LearnerConfig:
+    """``preset`` at test scale: a buffer of 64, a target copy every 10 steps, replay batches and
+    reference samples of 4, an ER variant's episodic memory of 30; ``overrides`` on top."""
+    method = PRESETS[preset].method
+    base: dict[str, object] = {"buffer_size": 64, "target_update_period": 10}
+    if method in ("er", "er-agem", "er-gem"):
+        base["batch_size"] = 4
+    if method in ("gem", "agem", "er-agem", "er-gem"):
+        base["memory_batch_size"] = 4
+    if method in ("er-agem", "er-gem"):
+        base["episodic_size"] = 30
+    return get_preset(preset, {**base, **overrides})

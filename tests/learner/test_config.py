@@ -70,7 +70,7 @@ def test_from_mapping_round_trip_and_int_for_float():
 def test_presets_valid_and_overridable():
     assert set(PRESETS) == {
         "qtable", "qtable-speedy", "dqn-er", "ddqn-er", "dqn-gem", "dqn-agem", "dqn-nsr",
-        "dqn-ewc",
+        "dqn-ewc", "dqn-online", "er-agem", "er-gem",
     }  # fmt: skip
     for config in PRESETS.values():
         config.validate()

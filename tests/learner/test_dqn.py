@@ -7,12 +7,12 @@ from torch import nn
 
 from services.learner.agents import make_agent
 from services.learner.dqn import DivergenceError, td_targets
-from services.learner.presets import get_preset
 from services.learner.replay import Batch
 from services.policy.greedy import GreedyPolicy
 from services.policy.snapshot import SNAPSHOT_FORMAT, SnapshotError, read_weights
 
 from .helpers import drive, random_obs
+from .helpers import small_preset as small
 
 
 class Fixed(nn.Module):
@@ -42,23 +42,17 @@ def test_double_and_plain_targets_differ_as_they_must():
     assert float(td_targets(terminal, online, target, 0.75, False)) == pytest.approx(-1.0)
 
 
-def small(preset, **overrides):
-    base = {"buffer_size": 64, "target_update_period": 10}
-    if preset in ("dqn-er", "ddqn-er"):
-        base["batch_size"] = 4
-    if preset in ("dqn-gem", "dqn-agem"):
-        base["memory_batch_size"] = 4
-    base.update(overrides)
-    return get_preset(preset, base)
-
-
 def weights(agent):
     return [p.detach().clone() for p in agent.online.parameters()]
 
 
 @pytest.mark.parametrize(
-    "preset", ["dqn-er", "ddqn-er", "dqn-gem", "dqn-agem", "dqn-nsr", "dqn-ewc"]
-)
+    "preset",
+    [
+        "dqn-er", "ddqn-er", "dqn-gem", "dqn-agem", "dqn-nsr", "dqn-ewc", "dqn-online", "er-agem",
+        "er-gem",
+    ],
+)  # fmt: skip
 def test_determinism_same_seed_identical_other_seed_differs(preset):
     runs = []
     for seed in (7, 7, 8):
@@ -141,6 +135,11 @@ def test_snapshot_rejects_malformed():
         # a checkpoint between two refreshes must carry the cached reference gradients
         ("dqn-gem", {"reference_period": 4}),
         ("dqn-agem", {"reference_period": 2}),
+        ("dqn-online", {}),
+        ("er-agem", {}),
+        ("er-gem", {}),
+        ("er-agem", {"reference_period": 2}),
+        ("er-gem", {"reference_period": 4}),
     ],
 )
 def test_state_dict_round_trip_resumes_identically(preset, overrides):
@@ -174,7 +173,7 @@ def test_nan_loss_raises_divergence_error_and_keeps_weights():
         assert torch.equal(a, b)
 
 
-@pytest.mark.parametrize("preset", ["dqn-gem", "dqn-agem"])
+@pytest.mark.parametrize("preset", ["dqn-gem", "dqn-agem", "er-agem", "er-gem"])
 def test_reference_gradients_are_refreshed_every_reference_period_updates(preset, monkeypatch):
     agent = make_agent(small(preset, reference_period=3, repeat_update=3), seed=0)
     episodic = agent.strategy.episodic

@@ -10,23 +10,16 @@ import torch
 
 from services.learner.agents import make_agent
 from services.learner.dqn import DQNAgent, td_targets
-from services.learner.presets import get_preset
 from services.learner.replay import Batch, Source, TransitionStore
 from services.learner.training_network import MKLDNN_MIN_BATCH, conv_backend, make_network
 
-from .helpers import drive, random_obs, random_transition
+from .helpers import drive, random_obs, random_transition, small_preset
 
 TIGHT = {"rtol": 1e-5, "atol": 1e-6}
 
 
 def small(preset, **overrides):
-    base = {"buffer_size": 64, "target_update_period": 7}
-    if preset in ("dqn-er", "ddqn-er"):
-        base["batch_size"] = 4
-    if preset in ("dqn-gem", "dqn-agem"):
-        base["memory_batch_size"] = 4
-    base.update(overrides)
-    return get_preset(preset, base)
+    return small_preset(preset, **{"target_update_period": 7, **overrides})
 
 
 class ReferenceAgent(DQNAgent):
@@ -46,7 +39,9 @@ def train_two_subtasks(agent, steps=30):
     return [p.detach().clone() for p in agent.online.parameters()]
 
 
-@pytest.mark.parametrize("preset", ["dqn-er", "ddqn-er", "dqn-gem", "dqn-agem", "dqn-nsr"])
+@pytest.mark.parametrize(
+    "preset", ["dqn-er", "ddqn-er", "dqn-gem", "dqn-agem", "dqn-nsr", "er-agem", "er-gem"]
+)
 def test_training_with_target_cache_equals_reference(preset):
     config = small(preset)
     fast = train_two_subtasks(make_agent(config, seed=5))
