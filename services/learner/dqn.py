@@ -2,7 +2,8 @@
 
 Reads top to bottom, cleanrl style. Per environment step (``step`` = ``observe`` + ``learn``):
   1. observe: the new frame is pushed onto the frame stack: transition (s, a, r, s', terminal);
-  2. observe: the strategy (none / ER / GEM / A-GEM / NSR+) sees the transition;
+  2. observe: the strategy (none / ER / GEM / A-GEM / NSR+ / EWC / ER + GEM / ER + A-GEM) sees
+     the transition;
   3. learn: ``repeat_update`` times: the strategy builds a batch, Huber loss of Q_online(s, a)
      against the target plus the strategy's penalty (if any), backward, the strategy may project
      the gradient, plain SGD step;
