@@ -269,3 +269,16 @@ def test_the_interval_table_compares_each_preset_with_dqn_er(tmp_path: Path) -> 
     assert "| 1.00 [1.00, 1.00] |" in agem
     er = next(line for line in section if line.startswith("| dqn-er | 3 |"))
     assert f"{np.mean(final['dqn-er']):.4f} [" in er and er.count("–") == 2
+
+
+def test_a_run_of_one_sub_task_is_reported_without_forgetting(tmp_path: Path) -> None:
+    # one sub-task: the matrix is complete but forgetting is undefined (None), which the
+    # interval table leaves out rather than failing on
+    doc = results_doc("dqn-er", 1, [300], [40], schema=2, matrix=[[-0.7], [0.3]],
+                      tracks=("straight",))  # fmt: skip
+    write_run(tmp_path / "runs" / "single", doc)
+    out = tmp_path / "report"
+    make_report([tmp_path / "runs"], out, figures=False)
+    md = (out / "tables.md").read_text()
+    row = next(line for line in md.splitlines() if line.startswith("| dqn-er | 1 | 0.3000 ["))
+    assert row.endswith("| – |")  # no mean forgetting to take an IQM of

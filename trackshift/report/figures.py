@@ -20,6 +20,7 @@ from matplotlib.patches import Patch
 
 from protocol.actions import ACTION_GROUPS, N_ACTIONS
 from protocol.messages import IMAGE_WIDTH
+from trackshift.report.benchmark import is_multitask
 from trackshift.report.intervals import performance_profile, profile_band
 from trackshift.report.runs import Run
 from trackshift.report.tables import Group, schedule_text
@@ -305,6 +306,7 @@ def write_figures(groups: Sequence[Group], out_dir: Path) -> FigureLog:
     for g in groups:
         by_schedule.setdefault(g.signature, []).append(g)
     for i, members in enumerate(by_schedule.values()):
-        if len(members[0].signature) > 1:  # one sub-task: nothing continual to profile
+        # one sub-task has nothing continual to profile, and a multi-task run is a reference
+        if len(members[0].signature) > 1 and not is_multitask(members[0].runs[0]):
             profile_figure(members, out_dir, f"figures/profile_schedule{i + 1}.png", log)
     return log

@@ -78,6 +78,10 @@ def summarize(values: Sequence[float | None]) -> Stat:
 def setting_label(index: int, track: str, overrides: dict[str, Any] | None) -> str:
     """``S1 straight`` (+ the overrides, e.g. ``scene=inverted``): a column of the tables."""
     label = f"S{index + 1} {track}"
+    if overrides and "mix" in overrides:  # docs/WORLD.md, "Mixed sub-tasks"
+        entries = overrides["mix"]
+        shown = [", ".join(f"{k}={v}" for k, v in sorted(e.items())) or "default" for e in entries]
+        return f"{label} (mix of {'; '.join(shown)} every {overrides.get('mix_period')} steps)"
     if overrides:
         label += " (" + ", ".join(f"{k}={v}" for k, v in sorted(overrides.items())) + ")"
     return label
@@ -394,7 +398,10 @@ def _interval_section(members: Sequence[Group]) -> list[str]:
     """IQM over runs with a 95% stratified-bootstrap interval of each run score, and the
     probability that a preset improves on :data:`BASELINE` (trackshift/report/intervals.py)."""
     scores = {
-        g.label: {k: [t[k] for t in g.transfer_runs()] for k, _, _ in INTERVAL_SCORES}
+        # a score a run does not define (no forgetting with one sub-task) is left out
+        g.label: {
+            k: [t[k] for t in g.transfer_runs() if t[k] is not None] for k, _, _ in INTERVAL_SCORES
+        }
         for g in members
     }
     if not any(v for s in scores.values() for v in s.values()):
