@@ -151,12 +151,17 @@ class Job:
         return (self.run_dir / "results.json").exists()
 
 
-def benchmark_jobs(out: Path, seeds: int) -> list[Job]:
-    """Arms and references, seed by seed."""
+def benchmark_jobs(out: Path, seeds: int, only: Sequence[str] = ()) -> list[Job]:
+    """Arms and references, seed by seed; ``only`` names the arms to run (and "references"),
+    all when empty."""
     jobs = []
     for seed in range(1, seeds + 1):
         for arm in ARMS:
+            if only and arm not in only:
+                continue
             jobs.append(Job(out / "arms" / arm / f"seed{seed}", arm, seed, arm_config(chosen(arm))))
+        if only and "references" not in only:
+            continue
         refs = out / "references"
         for setting in SETTINGS:
             single = refs / f"single-{setting}" / f"seed{seed}"
@@ -234,13 +239,20 @@ def main() -> int:
     parser.add_argument("--dest", type=Path, default=Path("results/benchmark"))
     parser.add_argument("--seeds", type=int, default=10)
     parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument(
+        "--only", default="", help="comma-separated arms (and 'references') to run; default all"
+    )
     args = parser.parse_args()
+    only = [name for name in args.only.split(",") if name]
+    unknown = sorted(set(only) - {*ARMS, "references"})
+    if unknown:
+        parser.error(f"--only: unknown {', '.join(unknown)}; known: {', '.join(ARMS)}, references")
     out = args.out.resolve()
     if args.what == "collect":
         collect(out, args.dest)
         return 0
     os.environ.setdefault("PYTHONUNBUFFERED", "1")
-    jobs = search_jobs(out) if args.what == "search" else benchmark_jobs(out, args.seeds)
+    jobs = search_jobs(out) if args.what == "search" else benchmark_jobs(out, args.seeds, only)
     return 1 if run_jobs(jobs, args.jobs) else 0
 
 
