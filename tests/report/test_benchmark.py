@@ -121,3 +121,16 @@ def test_the_section_reports_forward_transfer_and_the_reference_levels() -> None
     # forward transfer of the run: (0.2 - 0.1) / 0.4 on default, none on inverted: 0.250
     row = next(line for line in table if line.startswith("| dqn-er [straight > "))
     assert "0.250 [0.250, 0.250]" in row
+
+
+def test_a_revisited_column_s_standard_errors_are_counted_once() -> None:
+    from trackshift.report.tables import _cell_errors
+
+    run = _run([DEFAULT, INVERTED, DEFAULT], [0.2, 0.1, 0.3])
+    run.results["matrix_se"] = [[0.01, 0.02, 0.01], [0.03, None, 0.03]]
+    run.results["setting_of_column"] = [0, 1, 0]  # column 2 is column 0's copy
+    assert _cell_errors(run) == [0.01, 0.02, 0.03]
+    del run.results["setting_of_column"]  # a reader without it counts every column
+    assert _cell_errors(run) == [0.01, 0.02, 0.01, 0.03, 0.03]
+    del run.results["matrix_se"]  # schema /2: none
+    assert _cell_errors(run) == []

@@ -339,6 +339,19 @@ def matrix_row_label(row: int) -> str:
     return "untrained" if row == 0 else f"after S{row}"
 
 
+def _cell_errors(run: Run) -> list[float]:
+    """The standard errors of a run's evaluated cells (a revisited setting's column copies an
+    earlier one: counted once)."""
+    grid = run.results.get("matrix_se") or []
+    first = run.results.get("setting_of_column") or list(range(len(grid[0]) if grid else 0))
+    return [
+        float(v)
+        for row in grid
+        for c, v in enumerate(row)
+        if v is not None and c < len(first) and first[c] == c
+    ]
+
+
 def _matrix_tables(members: Sequence[Group], cols: list[str]) -> list[str]:
     out: list[str] = []
     f3 = _fmt(3)
@@ -351,6 +364,11 @@ def _matrix_tables(members: Sequence[Group], cols: list[str]) -> list[str]:
         head = ["policy", *cols]
         rows = [[matrix_row_label(i), *(c.text(f3) for c in row)] for i, row in enumerate(cells)]
         out += _md_table(head, rows)
+        errors = [e for r in g.runs for e in _cell_errors(r)]
+        if errors:
+            median, top = float(np.median(errors)), max(errors)
+            out += ["", f"Within one cell (its blocks' standard error): median {median:.4f}, "
+                    f"largest {top:.4f} reward per step, over {len(errors)} cells."]  # fmt: skip
     return out
 
 
