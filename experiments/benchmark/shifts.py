@@ -10,7 +10,9 @@ frozen after X, which no one-step phase has touched yet. Run from the repository
     .venv/bin/python experiments/benchmark/shifts.py table [--out runs/shifts]
 
 ``run`` is resumable (finished runs are skipped); ``table`` prints the markdown table of
-docs/WORLD.md and writes ``results/benchmark/shifts.json``.
+docs/WORLD.md and writes ``results/shifts/shifts.json``; ``run.py collect --out runs/shifts
+--dest results/shifts`` copies the runs' small files beside it (apart from results/benchmark, so
+that a report of the benchmark does not take the probes for arms).
 """
 
 from __future__ import annotations
@@ -118,7 +120,7 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=10_000)
     parser.add_argument("--eval-steps", type=int, default=2_000)
     parser.add_argument("--jobs", type=int, default=2)
-    parser.add_argument("--json", type=Path, default=Path("results/benchmark/shifts.json"))
+    parser.add_argument("--json", type=Path, default=Path("results/shifts/shifts.json"))
     args = parser.parse_args()
     if args.what == "run":
         run(args.out, args.seeds, args.steps, args.eval_steps, args.jobs)
