@@ -7,6 +7,7 @@ run per setting (10,000 steps on it alone) and a multi-task run (the three setti
 for the schedule's 60,000 steps). Run from the repository root, in a frozen worktree::
 
     .venv/bin/python experiments/benchmark/run.py search      # the new arms' settings, 2 seeds
+    .venv/bin/python experiments/benchmark/run.py choose      # the best of each into chosen.json
     .venv/bin/python experiments/benchmark/run.py benchmark   # arms and references, 10 seeds
     .venv/bin/python experiments/benchmark/run.py collect     # small files into results/
 
@@ -171,15 +172,45 @@ def benchmark_jobs(out: Path, seeds: int, only: Sequence[str] = ()) -> list[Job]
     return jobs
 
 
+def _tag(learner: dict[str, Any]) -> str:
+    return "-".join(f"{k}{v:g}" for k, v in learner.items())
+
+
+def choose(out: Path, dest: Path) -> None:
+    """Per searched arm, the setting with the highest mean final average over the search's
+    seeds (ties: less mean forgetting), written to ``dest``; an arm with a setting that has
+    not every seed finished is left out, and the table of every setting is printed."""
+    picks: dict[str, dict[str, Any]] = {}
+    for arm, values in SEARCH.items():
+        scored = []
+        for learner in values:
+            found = sorted((out / "search" / f"{arm}-{_tag(learner)}").glob("seed*/results.json"))
+            docs = [json.loads(p.read_text()) for p in found]
+            finals = [d["transfer"]["final_average"] for d in docs]
+            forgets = [d["transfer"]["mean_forgetting"] for d in docs]
+            mean_final = sum(finals) / len(finals) if finals else float("nan")
+            mean_forget = sum(forgets) / len(forgets) if forgets else float("nan")
+            each = [round(f, 4) for f in finals]
+            print(f"{arm} {learner}: {len(docs)} runs, final average {mean_final:.4f} {each}, "
+                  f"mean forgetting {mean_forget:.4f}")  # fmt: skip
+            scored.append((len(docs), mean_final, -mean_forget, learner))
+        if all(n >= len(SEARCH_SEEDS) for n, _, _, _ in scored):
+            picks[arm] = max(scored, key=lambda x: (x[1], x[2]))[3]
+            print(f"  chosen: {picks[arm]}")
+        else:
+            print(f"  {arm}: not every setting has {len(SEARCH_SEEDS)} finished runs; no choice")
+    dest.write_text(json.dumps(picks, indent=1, sort_keys=True) + "\n")
+    print(f"wrote {dest}")
+
+
 def search_jobs(out: Path) -> list[Job]:
     """Every searched setting of the new arms, on the search's seeds."""
     jobs = []
     for seed in SEARCH_SEEDS:
         for arm, values in SEARCH.items():
             for learner in values:
-                tag = "-".join(f"{k}{v:g}" for k, v in learner.items())
-                jobs.append(Job(out / "search" / f"{arm}-{tag}" / f"seed{seed}", arm, seed,
-                                arm_config(learner)))  # fmt: skip
+                run_dir = out / "search" / f"{arm}-{_tag(learner)}" / f"seed{seed}"
+                jobs.append(Job(run_dir, arm, seed, arm_config(learner)))
     return jobs
 
 
@@ -234,7 +265,7 @@ def collect(out: Path, dest: Path) -> None:
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("what", choices=("search", "benchmark", "collect"))
+    parser.add_argument("what", choices=("search", "choose", "benchmark", "collect"))
     parser.add_argument("--out", type=Path, default=Path("runs/benchmark"))
     parser.add_argument("--dest", type=Path, default=Path("results/benchmark"))
     parser.add_argument("--seeds", type=int, default=10)
@@ -250,6 +281,9 @@ def main() -> int:
     out = args.out.resolve()
     if args.what == "collect":
         collect(out, args.dest)
+        return 0
+    if args.what == "choose":
+        choose(out, HERE / "chosen.json")
         return 0
     os.environ.setdefault("PYTHONUNBUFFERED", "1")
     jobs = search_jobs(out) if args.what == "search" else benchmark_jobs(out, args.seeds, only)
