@@ -31,6 +31,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from toml_text import toml_value
+
 HERE = Path(__file__).resolve().parent
 SETTINGS: dict[str, dict[str, Any]] = {
     "default": {},
@@ -72,20 +74,8 @@ SEARCH_SEEDS = (101, 102)
 """Seeds of the search, apart from the benchmark's 1..10 so that no benchmark run chose them."""
 
 
-def _toml(value: Any) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, str):
-        return json.dumps(value)
-    if isinstance(value, list):
-        return "[" + ", ".join(_toml(v) for v in value) + "]"
-    if isinstance(value, dict):
-        return "{ " + ", ".join(f"{k} = {_toml(v)}" for k, v in value.items()) + " }"
-    return repr(value)
-
-
 def _subtask(overrides: dict[str, Any], steps: int) -> str:
-    return f'  {{ track = "straight", steps = {steps}, overrides = {_toml(overrides)} }}'
+    return f'  {{ track = "straight", steps = {steps}, overrides = {toml_value(overrides)} }}'
 
 
 def _schedule(name: str, subtasks: Sequence[str]) -> str:
@@ -96,7 +86,7 @@ def _schedule(name: str, subtasks: Sequence[str]) -> str:
 def _learner(overrides: dict[str, Any]) -> str:
     if not overrides:
         return ""
-    return "\n[learner]\n" + "".join(f"{k} = {_toml(v)}\n" for k, v in overrides.items())
+    return "\n[learner]\n" + "".join(f"{k} = {toml_value(v)}\n" for k, v in overrides.items())
 
 
 def arm_config(learner: dict[str, Any]) -> str:

@@ -24,6 +24,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from toml_text import toml_value
+
 CANDIDATES: dict[str, dict[str, Any]] = {
     "default": {},
     "blue_grey": {"scene": "blue_grey"},
@@ -37,18 +39,8 @@ CANDIDATES: dict[str, dict[str, Any]] = {
 """Candidate settings of the straight track: name -> world overrides."""
 
 
-def _toml_value(value: Any) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, str):
-        return json.dumps(value)
-    if isinstance(value, list):
-        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
-    return repr(value)
-
-
 def _inline(overrides: dict[str, Any]) -> str:
-    return "{ " + ", ".join(f"{k} = {_toml_value(v)}" for k, v in overrides.items()) + " }"
+    return toml_value(overrides)
 
 
 def experiment_file(name: str, steps: int, eval_steps: int) -> str:

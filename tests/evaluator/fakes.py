@@ -76,6 +76,20 @@ def subtask_event(facts: ScheduleFacts, kind: str, index: int = -1) -> SubtaskEv
                         count=facts.count)  # fmt: skip
 
 
+def feed_train_frame(core: EvaluatorCore, frame: Frame, started: set[int]) -> None:
+    """Give ``core`` one training frame with the sub-task events the simulator sends around it:
+    a start before a sub-task's first frame (``started`` remembers which began), an end after
+    its last."""
+    facts = core.settings.schedule
+    assert facts is not None
+    if frame.subtask not in started:
+        started.add(frame.subtask)
+        core.on_subtask_event(subtask_event(facts, "start", frame.subtask))
+    core.on_frame("train", frame)
+    if frame.subtask_end:
+        core.on_subtask_event(subtask_event(facts, "end", frame.subtask))
+
+
 @dataclass
 class _EvalEnv:
     seq: int = 0

@@ -20,7 +20,7 @@ from services.evaluator.metrics import PhaseStats
 from services.evaluator.plan import Cell, CellResult, EvalPlan, eval_seed
 from services.evaluator.settings import resolve
 from services.evaluator.transfer import transfer_metrics
-from tests.evaluator.fakes import Rig, StubSimulator, announce, subtask_event
+from tests.evaluator.fakes import Rig, StubSimulator, announce, feed_train_frame, subtask_event
 from tests.streams import frame_stream as train_stream
 from trackshift.report.runs import check_results
 
@@ -59,12 +59,8 @@ def train_all(rig: Rig, steps: tuple[int, ...]) -> None:
     rig.serve(announce(0, 0, -1, "initial"))
     started: set[int] = set()
     for frame in train_stream(SEED, steps):
-        if frame.subtask not in started:
-            started.add(frame.subtask)
-            core.on_subtask_event(subtask_event(facts, "start", frame.subtask))
-        core.on_frame("train", frame)
+        feed_train_frame(core, frame, started)
         if frame.subtask_end:
-            core.on_subtask_event(subtask_event(facts, "end", frame.subtask))
             i = frame.subtask
             rig.serve(announce(i + 1, facts.end_step(i), i, "subtask_end"))
     core.on_subtask_event(subtask_event(facts, "schedule_done"))

@@ -20,6 +20,7 @@ from tests.evaluator.fakes import (
     Rig,
     StubSimulator,
     announce,
+    feed_train_frame,
     subtask_event,
 )
 from tests.streams import frame_stream as train_stream
@@ -49,12 +50,7 @@ def train(rig: Rig, frames: list[Frame], announcements: dict[int, list[Any]]) ->
     assert facts is not None
     started: set[int] = set()
     for frame in frames:
-        if frame.subtask not in started:
-            started.add(frame.subtask)
-            core.on_subtask_event(subtask_event(facts, "start", frame.subtask))
-        core.on_frame("train", frame)
-        if frame.subtask_end:
-            core.on_subtask_event(subtask_event(facts, "end", frame.subtask))
+        feed_train_frame(core, frame, started)
         if not frame.first:
             for ann in announcements.pop(frame.step, []):
                 rig.serve(ann)

@@ -13,7 +13,7 @@ from protocol.messages import Frame
 from services.common import statefile
 from services.evaluator.metrics import TrainCurve
 from services.evaluator.settings import resolve
-from tests.evaluator.fakes import Rig, announce, subtask_event
+from tests.evaluator.fakes import Rig, announce, feed_train_frame, subtask_event
 from tests.evaluator.test_metrics import stream
 from tests.streams import frame_stream
 
@@ -55,16 +55,8 @@ def by_hand(frames: list[Frame], subtask: int) -> list[list[Any]]:
 
 
 def feed(rig: Rig, frames: list[Frame], started: set[int]) -> None:
-    core = rig.core
-    facts = core.settings.schedule
-    assert facts is not None
     for frame in frames:
-        if frame.subtask not in started:
-            started.add(frame.subtask)
-            core.on_subtask_event(subtask_event(facts, "start", frame.subtask))
-        core.on_frame("train", frame)
-        if frame.subtask_end:
-            core.on_subtask_event(subtask_event(facts, "end", frame.subtask))
+        feed_train_frame(rig.core, frame, started)
 
 
 def finish(rig: Rig) -> list[list[list[Any]]]:
