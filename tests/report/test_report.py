@@ -282,3 +282,23 @@ def test_a_run_of_one_sub_task_is_reported_without_forgetting(tmp_path: Path) ->
     md = (out / "tables.md").read_text()
     row = next(line for line in md.splitlines() if line.startswith("| dqn-er | 1 | 0.3000 ["))
     assert row.endswith("| – |")  # no mean forgetting to take an IQM of
+
+
+def test_the_interval_table_gives_each_preset_s_iqm_minus_dqn_er_s(tmp_path: Path) -> None:
+    def grid(final: list[float]) -> list[list[float | None]]:
+        return [[0.0, 0.0, 0.0], [0.4, 0.0, 0.0], [0.4, 0.4, 0.0], final]
+
+    root = tmp_path / "runs"
+    # final averages: dqn-er 0.3 and 0.2; dqn-gem 0.1 and 0.1 (IQM of two values: their mean)
+    for seed, final in ((1, [0.3, 0.3, 0.3]), (2, [0.2, 0.2, 0.2])):
+        write_run(root / f"er{seed}", results_doc("dqn-er", seed, [1, 1, 1], [1, 1, 1],
+                                                   schema=2, matrix=grid(final)))  # fmt: skip
+        write_run(root / f"gem{seed}", results_doc("dqn-gem", seed, [1, 1, 1], [1, 1, 1],
+                                                    schema=2, matrix=grid([0.1, 0.1, 0.1])))  # fmt: skip
+    make_report([root], tmp_path / "report", figures=False)
+    md = (tmp_path / "report" / "tables.md").read_text()
+    row = next(line for line in md.splitlines() if line.startswith("| dqn-gem | 2 | 0.1000 ["))
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    # 0.1 - 0.25; resampling dqn-er's two runs spans 0.1 - 0.3 .. 0.1 - 0.2
+    assert cells[3].startswith("-0.1500 [-0.2000, -0.1000]")
+    assert cells[4].startswith("0.00 [0.00, 0.00]")  # never better than a dqn-er run

@@ -412,6 +412,10 @@ INTERVAL_SCORES = (
 that makes higher better (less forgetting improves)."""
 
 
+def _iqm_difference(mine: np.ndarray, theirs: np.ndarray) -> float:
+    return iqm(mine) - iqm(theirs)
+
+
 def _interval_section(members: Sequence[Group]) -> list[str]:
     """IQM over runs with a 95% stratified-bootstrap interval of each run score, and the
     probability that a preset improves on :data:`BASELINE` (trackshift/report/intervals.py)."""
@@ -430,8 +434,9 @@ def _interval_section(members: Sequence[Group]) -> list[str]:
         "IQM of the runs' scores with a 95% percentile interval from 2,000 bootstrap resamples "
         "of the runs (seeded; Agarwal et al. 2021)"
         + (
-            f"; P(improves on {base}): the probability that a run of the preset scores better "
-            f"than a run of {base} (less forgetting is better), with its interval."
+            f"; minus {base}: the preset's IQM minus {base}'s, its interval from resampling "
+            f"both; P(improves on {base}): the probability that a run of the preset scores "
+            f"better than a run of {base} (less forgetting is better), with its interval."
             if base is not None
             else "."
         )
@@ -441,7 +446,7 @@ def _interval_section(members: Sequence[Group]) -> list[str]:
     for _, title, _ in INTERVAL_SCORES:
         head.append(f"{title} IQM")
         if base is not None:
-            head.append(f"{title} P(improves on {base})")
+            head += [f"{title} minus {base}", f"{title} P(improves on {base})"]
     rows = []
     for g in members:
         s = scores[g.label]
@@ -453,8 +458,9 @@ def _interval_section(members: Sequence[Group]) -> list[str]:
                 continue
             theirs = scores[base][key]
             if g.label == base or not values or not theirs:
-                row.append("–")
+                row += ["–", "–"]
             else:
+                row.append(bootstrap(_iqm_difference, values, theirs).text(4))
                 mine = [sign * v for v in values]
                 row.append(
                     bootstrap(probability_of_improvement, mine, [sign * v for v in theirs]).text(2)
