@@ -268,7 +268,7 @@ def test_the_interval_table_compares_each_preset_with_dqn_er(tmp_path: Path) -> 
     assert f"{np.mean(final['dqn-agem']):.4f} [" in agem
     assert "| 1.00 [1.00, 1.00] |" in agem
     er = next(line for line in section if line.startswith("| dqn-er | 3 |"))
-    assert f"{np.mean(final['dqn-er']):.4f} [" in er and er.count("–") == 2
+    assert f"{np.mean(final['dqn-er']):.4f} [" in er and er.count("–") == 4  # no comparison
 
 
 def test_a_run_of_one_sub_task_is_reported_without_forgetting(tmp_path: Path) -> None:
@@ -291,10 +291,11 @@ def test_the_interval_table_gives_each_preset_s_iqm_minus_dqn_er_s(tmp_path: Pat
     root = tmp_path / "runs"
     # final averages: dqn-er 0.3 and 0.2; dqn-gem 0.1 and 0.1 (IQM of two values: their mean)
     for seed, final in ((1, [0.3, 0.3, 0.3]), (2, [0.2, 0.2, 0.2])):
-        write_run(root / f"er{seed}", results_doc("dqn-er", seed, [1, 1, 1], [1, 1, 1],
-                                                   schema=2, matrix=grid(final)))  # fmt: skip
-        write_run(root / f"gem{seed}", results_doc("dqn-gem", seed, [1, 1, 1], [1, 1, 1],
-                                                    schema=2, matrix=grid([0.1, 0.1, 0.1])))  # fmt: skip
+        er = results_doc("dqn-er", seed, [1, 1, 1], [1, 1, 1], schema=2, matrix=grid(final))
+        gem = results_doc("dqn-gem", seed, [1, 1, 1], [1, 1, 1], schema=2,
+                          matrix=grid([0.1, 0.1, 0.1]))  # fmt: skip
+        write_run(root / f"er{seed}", er)
+        write_run(root / f"gem{seed}", gem)
     make_report([root], tmp_path / "report", figures=False)
     md = (tmp_path / "report" / "tables.md").read_text()
     row = next(line for line in md.splitlines() if line.startswith("| dqn-gem | 2 | 0.1000 ["))
