@@ -204,6 +204,13 @@ def search_jobs(out: Path) -> list[Job]:
     return jobs
 
 
+SINGLE_THREADED = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+"""Every run on one thread: torch already is (``torch_threads = 1``), but numpy's BLAS would
+start a thread per core for GEM's projection, and two runs' spinning BLAS threads on 2 cores
+slowed GEM about five-fold; one thread also keeps a run's summation order independent of the
+machine's core count."""
+
+
 def run_jobs(jobs: Sequence[Job], jobs_at_once: int) -> int:
     """Run what is not finished, ``jobs_at_once`` at a time; the failures' count."""
     todo = [j for j in jobs if not j.done()]
@@ -220,7 +227,8 @@ def run_jobs(jobs: Sequence[Job], jobs_at_once: int) -> int:
             argv = [sys.executable, "-m", "trackshift", "up", "--transport", "inproc",
                     "--preset", job.preset, "--seed", str(job.seed), "--config", str(config),
                     "--run-dir", str(job.run_dir), "--quiet"]  # fmt: skip
-            running.append((job, subprocess.Popen(argv), time.monotonic()))
+            env = {**os.environ, **SINGLE_THREADED}
+            running.append((job, subprocess.Popen(argv, env=env), time.monotonic()))
         time.sleep(2)
         for entry in list(running):
             job, proc, t0 = entry
