@@ -103,7 +103,8 @@ class LearnerConfig:
     huber_delta: float = 1.0
     """Huber loss threshold (1; the paper names only the Huber loss, docs/METHODS.md)."""
     torch_threads: int = 1
-    """torch intra-op threads (1: the machine is shared and batch-1 work does not scale)."""
+    """torch intra-op threads, and numpy's BLAS threads alike (1: the machine is shared and
+    batch-1 work does not scale)."""
     snapshot_period: int = 0
     """Environment steps between periodic policy snapshots (0 = only at sub-task ends)."""
     checkpoint_period: int = 10_000

@@ -29,6 +29,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import torch
 import torch.nn.functional as F
+from threadpoolctl import threadpool_limits
 from torch import nn
 
 from protocol.actions import N_ACTIONS
@@ -91,6 +92,10 @@ class DQNAgent:
 
     def __init__(self, config: LearnerConfig, seed: int) -> None:
         torch.set_num_threads(config.torch_threads)
+        # numpy's BLAS as well (GEM's projection): left at a thread per core, two runs' spinning
+        # pools on 2 cores made GEM about five times slower, and the thread count can change the
+        # summation order of a result
+        threadpool_limits(config.torch_threads, user_api="blas")
         self.config = config
         self.double = config.algorithm == "double"
         self.rng = np.random.default_rng(seed)
