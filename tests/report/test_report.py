@@ -303,3 +303,17 @@ def test_the_interval_table_gives_each_preset_s_iqm_minus_dqn_er_s(tmp_path: Pat
     # 0.1 - 0.25; resampling dqn-er's two runs spans 0.1 - 0.3 .. 0.1 - 0.2
     assert cells[3].startswith("-0.1500 [-0.2000, -0.1000]")
     assert cells[4].startswith("0.00 [0.00, 0.00]")  # never better than a dqn-er run
+
+
+def test_the_command_prints_the_interval_table(
+    runs_root: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from trackshift.report.make import main
+
+    assert main([str(runs_root), "--out", str(tmp_path / "report"), "--no-figures"]) == 0
+    printed = capsys.readouterr().out
+    assert "### Over runs: interquartile mean [95% interval]" in printed
+    # the /2 dqn-er run has a matrix; the /1 Q-table runs have none: a row of no scores
+    table = [line for line in printed.splitlines() if line.startswith("| ")]
+    assert [line.split("|")[1].strip() for line in table[2:]] == ["dqn-er", "qtable"]
+    assert table[2].startswith("| dqn-er | 1 | ") and table[3].startswith("| qtable | 0 | –")

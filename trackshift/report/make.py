@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from trackshift.report.runs import Run, Skipped, load_runs
-from trackshift.report.tables import Group, group_runs, markdown, write_csv
+from trackshift.report.tables import Group, group_runs, interval_summary, markdown, write_csv
 
 
 @dataclass
@@ -94,6 +94,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         f"({', '.join(g.label for g in report.groups)}); skipped {len(report.skipped)}"
     )
     print(f"tables: {out / 'tables.md'}, {out / 'tables.csv'}; figures: {len(report.figures)}")
+    summary = interval_summary(report.groups)
+    if summary:
+        print("\n" + summary, end="")
     return 0
 
 

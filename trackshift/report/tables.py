@@ -323,6 +323,20 @@ def markdown(
     return "\n".join(out) + "\n"
 
 
+def interval_summary(groups: Sequence[Group]) -> str:
+    """Per schedule of more than one sub-task, its "Over runs" table (IQM, intervals, the
+    difference from and probability of improving on dqn-er): what ``trackshift report``
+    prints."""
+    out: list[str] = []
+    for _sig, members in _schedules(groups):
+        if len(members[0].signature) < 2 or benchmark.is_multitask(members[0].runs[0]):
+            continue  # nothing continual, or a reference
+        section = _interval_section(members)
+        if section:
+            out += ["", f"## Schedule: {' > '.join(members[0].columns)}", *section]
+    return "\n".join(out).strip() + "\n" if out else ""
+
+
 def hold_stats(holds: Sequence[Sequence[PhaseHold]], phase: int) -> tuple[Stat, int, Stat]:
     """Of one phase over runs: the hold step (runs that held), how many held, line losses before.
 
@@ -434,9 +448,10 @@ def _interval_section(members: Sequence[Group]) -> list[str]:
         "IQM of the runs' scores with a 95% percentile interval from 2,000 bootstrap resamples "
         "of the runs (seeded; Agarwal et al. 2021)"
         + (
-            f"; minus {base}: the preset's IQM minus {base}'s, its interval from resampling "
-            f"both; P(improves on {base}): the probability that a run of the preset scores "
-            f"better than a run of {base} (less forgetting is better), with its interval."
+            f"; minus {BASELINE}: the preset's IQM minus {BASELINE}'s, its interval from "
+            f"resampling both; P(improves on {BASELINE}): the probability that a run of the "
+            f"preset scores better than a run of {BASELINE} (less forgetting is better), with "
+            "its interval."
             if base is not None
             else "."
         )
@@ -446,7 +461,7 @@ def _interval_section(members: Sequence[Group]) -> list[str]:
     for _, title, _ in INTERVAL_SCORES:
         head.append(f"{title} IQM")
         if base is not None:
-            head += [f"{title} minus {base}", f"{title} P(improves on {base})"]
+            head += [f"{title} minus {BASELINE}", f"{title} P(improves on {BASELINE})"]
     rows = []
     for g in members:
         s = scores[g.label]
