@@ -151,10 +151,12 @@ def test_forged_messages_change_nothing(tmp_path: Path) -> None:
     sim, learner, evaluator = (stats[n]["rejected"] for n in ("simulator", "learner", "evaluator"))
     assert sim.get("control_refused", 0) >= 7 and sim.get("premature_done") == 1, stats
     assert learner.get("premature_done") == 1, stats
-    assert learner.get("conflicting_duplicate") == 1, stats
+    # counted per arrival: on a loaded machine the one forged frame once reached the learner
+    # twice (this test's session is a peer joining the run's peers), so at least one count
+    assert learner.get("conflicting_duplicate", 0) >= 1, stats
     assert stats["learner"]["frames_ahead"] >= 2, stats
     assert evaluator.get("schedule_mismatch") == 1, stats
     assert evaluator.get("announce_mismatch") == 1, stats
-    assert evaluator.get("conflicting_duplicate") == 1, stats
+    assert evaluator.get("conflicting_duplicate", 0) >= 1, stats
     assert stats["evaluator"]["frames_ahead"] >= 2, stats
     assert load_results(run_dir)["rejected"]["evaluator"] == evaluator
