@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import shutil
 import subprocess
@@ -168,13 +169,19 @@ def _tag(learner: dict[str, Any]) -> str:
 
 def choose(out: Path, dest: Path) -> None:
     """Per searched arm, the setting with the highest mean final average over the search's
-    seeds (ties: less mean forgetting), written to ``dest``; an arm with a setting that has
-    not every seed finished is left out, and the table of every setting is printed."""
+    seeds (ties: less mean forgetting), written to ``dest``. A setting with a run that diverged
+    (the learner stopped it: a non-finite loss) is out; an arm with a setting whose seeds have
+    neither finished nor diverged gets no choice yet. The table of every setting is printed."""
     picks: dict[str, dict[str, Any]] = {}
     for arm, values in SEARCH.items():
         scored = []
         for learner in values:
-            found = sorted((out / "search" / f"{arm}-{_tag(learner)}").glob("seed*/results.json"))
+            where = out / "search" / f"{arm}-{_tag(learner)}"
+            if any(_diverged(d) for d in sorted(where.glob("seed*"))):
+                print(f"{arm} {learner}: diverged (a non-finite loss stopped a run): out")
+                scored.append((len(SEARCH_SEEDS), float("-inf"), float("-inf"), learner))
+                continue
+            found = sorted(where.glob("seed*/results.json"))
             docs = [json.loads(p.read_text()) for p in found]
             finals = [d["transfer"]["final_average"] for d in docs]
             forgets = [d["transfer"]["mean_forgetting"] for d in docs]
@@ -184,13 +191,23 @@ def choose(out: Path, dest: Path) -> None:
             print(f"{arm} {learner}: {len(docs)} runs, final average {mean_final:.4f} {each}, "
                   f"mean forgetting {mean_forget:.4f}")  # fmt: skip
             scored.append((len(docs), mean_final, -mean_forget, learner))
-        if all(n >= len(SEARCH_SEEDS) for n, _, _, _ in scored):
+        if all(n >= len(SEARCH_SEEDS) for n, _, _, _ in scored) and any(
+            math.isfinite(final) for _, final, _, _ in scored
+        ):
             picks[arm] = max(scored, key=lambda x: (x[1], x[2]))[3]
             print(f"  chosen: {picks[arm]}")
         else:
             print(f"  {arm}: not every setting has {len(SEARCH_SEEDS)} finished runs; no choice")
     dest.write_text(json.dumps(picks, indent=1, sort_keys=True) + "\n")
     print(f"wrote {dest}")
+
+
+def _diverged(run_dir: Path) -> bool:
+    """The run stopped without results because its learner's loss was not finite."""
+    log = run_dir / "logs" / "inproc.log"
+    if (run_dir / "results.json").exists() or not log.exists():
+        return False
+    return "run stopped: loss is" in log.read_text(errors="replace")
 
 
 def search_jobs(out: Path) -> list[Job]:
