@@ -84,6 +84,11 @@ def _schedule(name: str, subtasks: Sequence[str]) -> str:
     return f"\n[schedules.{name}]\nsubtasks = [\n{rows},\n]\n"
 
 
+def _head(schedule: str) -> str:
+    """:data:`COMMON` running ``schedule``."""
+    return COMMON.replace("[experiment]\n", f'[experiment]\nschedule = "{schedule}"\n')
+
+
 def _learner(overrides: dict[str, Any]) -> str:
     if not overrides:
         return ""
@@ -92,16 +97,13 @@ def _learner(overrides: dict[str, Any]) -> str:
 
 def arm_config(learner: dict[str, Any]) -> str:
     """An arm's experiment: ``revisit`` with the study's evaluation and ``learner``'s fields."""
-    return COMMON.replace("[experiment]\n", '[experiment]\nschedule = "revisit"\n') + _learner(
-        learner
-    )
+    return _head("revisit") + _learner(learner)
 
 
 def single_config(setting: str) -> str:
     """The single-task reference of ``setting``: the phase on it alone."""
     name = f"single-{setting}"
-    head = COMMON.replace("[experiment]\n", f'[experiment]\nschedule = "{name}"\n')
-    return head + _schedule(name, [_subtask(SETTINGS[setting], PHASE_STEPS)])
+    return _head(name) + _schedule(name, [_subtask(SETTINGS[setting], PHASE_STEPS)])
 
 
 def multitask_config() -> str:
@@ -112,8 +114,7 @@ def multitask_config() -> str:
     mixed = {"mix": list(SETTINGS.values()), "mix_period": MIX_PERIOD}
     phases = [_subtask(mixed, 2 * len(SETTINGS) * PHASE_STEPS)]
     phases += [_subtask(ov, 1) for ov in SETTINGS.values()]
-    head = COMMON.replace("[experiment]\n", '[experiment]\nschedule = "multitask"\n')
-    return head + _schedule("multitask", phases)
+    return _head("multitask") + _schedule("multitask", phases)
 
 
 def chosen(arm: str) -> dict[str, Any]:

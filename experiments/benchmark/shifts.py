@@ -39,15 +39,11 @@ CANDIDATES: dict[str, dict[str, Any]] = {
 """Candidate settings of the straight track: name -> world overrides."""
 
 
-def _inline(overrides: dict[str, Any]) -> str:
-    return toml_value(overrides)
-
-
 def experiment_file(name: str, steps: int, eval_steps: int) -> str:
     """The experiment document of candidate ``name``'s probe."""
     phases = [(name, steps)] + [(other, 1) for other in CANDIDATES]
     rows = ",\n".join(
-        f'  {{ track = "straight", steps = {n}, overrides = {_inline(CANDIDATES[c])} }}'
+        f'  {{ track = "straight", steps = {n}, overrides = {toml_value(CANDIDATES[c])} }}'
         for c, n in phases
     )
     return (

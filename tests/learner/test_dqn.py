@@ -82,12 +82,17 @@ def test_learning_changes_weights_and_target_follows():
         assert torch.equal(p, q)  # copied at step 5
 
 
-def test_snapshot_policy_acts_like_agent_greedy():
+def _trained_dqn_er():
+    """A dqn-er agent after 30 steps, the generator that drove it, and its snapshot."""
     agent = make_agent(small("dqn-er"), seed=2)
     rng = np.random.default_rng(1)
     agent.reset(random_obs(rng))
     drive(agent, rng, 30)
-    snap = agent.snapshot()
+    return agent, rng, agent.snapshot()
+
+
+def test_snapshot_policy_acts_like_agent_greedy():
+    agent, rng, snap = _trained_dqn_er()
     policy = GreedyPolicy.from_snapshot(snap.kind, snap.metadata, snap.weights, seed=0)
     first = random_obs(rng)
     agent.reset(first)
@@ -101,11 +106,7 @@ def test_snapshot_policy_acts_like_agent_greedy():
 
 
 def test_snapshot_weights_are_the_online_network_bit_for_bit():
-    agent = make_agent(small("dqn-er"), seed=2)
-    rng = np.random.default_rng(1)
-    agent.reset(random_obs(rng))
-    drive(agent, rng, 30)
-    snap = agent.snapshot()
+    agent, _, snap = _trained_dqn_er()
     online = {k: v.detach().numpy() for k, v in agent.online.state_dict().items()}
     expected = {k: (v.dtype, v.shape) for k, v in online.items()}
     back = read_weights(snap.weights, expected)

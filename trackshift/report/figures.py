@@ -23,7 +23,7 @@ from protocol.messages import IMAGE_WIDTH
 from trackshift.report.benchmark import is_multitask
 from trackshift.report.intervals import performance_profile, profile_band
 from trackshift.report.runs import Run
-from trackshift.report.tables import Group, schedule_text
+from trackshift.report.tables import Group, schedule_text, schedules
 
 GROUP_COLOURS = {"straight": "#8c8c8c", "left": "#f28e2b", "right": "#4e79a7"}
 """The paper's colours: straight grey, left orange, right blue."""
@@ -302,10 +302,7 @@ def write_figures(groups: Sequence[Group], out_dir: Path) -> FigureLog:
         actions_figure(g, out_dir, f"{base}/actions.png", log)
         matrix_figure(g, out_dir, f"{base}/matrix.png", log)
         learning_curve_figure(g, out_dir, f"{base}/learning_curve.png", log)
-    by_schedule: dict[tuple[tuple[str, str], ...], list[Group]] = {}
-    for g in groups:
-        by_schedule.setdefault(g.signature, []).append(g)
-    for i, members in enumerate(by_schedule.values()):
+    for i, (_sig, members) in enumerate(schedules(groups)):
         # one sub-task has nothing continual to profile, and a multi-task run is a reference
         if len(members[0].signature) > 1 and not is_multitask(members[0].runs[0]):
             profile_figure(members, out_dir, f"figures/profile_schedule{i + 1}.png", log)

@@ -89,10 +89,7 @@ def setting_label(index: int, track: str, overrides: dict[str, Any] | None) -> s
 
 def schedule_signature(run: Run) -> tuple[tuple[str, str], ...]:
     """What runs must share to be averaged: each sub-task's track and overrides."""
-    return tuple(
-        (str(s["track"]), json.dumps(s.get("overrides") or {}, sort_keys=True))
-        for s in run.subtasks
-    )
+    return tuple(benchmark.settings_of(run))
 
 
 def schedule_text(signature: tuple[tuple[str, str], ...]) -> str:
@@ -193,7 +190,8 @@ def _md_table(head: list[str], rows: list[list[str]]) -> list[str]:
     return lines
 
 
-def _schedules(groups: Sequence[Group]) -> list[tuple[tuple[tuple[str, str], ...], list[Group]]]:
+def schedules(groups: Sequence[Group]) -> list[tuple[tuple[tuple[str, str], ...], list[Group]]]:
+    """The groups by schedule (each sub-task's track and overrides), in the groups' order."""
     out: dict[tuple[tuple[str, str], ...], list[Group]] = {}
     for g in groups:
         out.setdefault(g.signature, []).append(g)
@@ -281,7 +279,7 @@ def markdown(
         "(n - 1) over the group's runs; a single run shows its value alone. Definitions: "
         "docs/METRICS.md."
     )
-    for _sig, members in _schedules(groups):
+    for _sig, members in schedules(groups):
         cols = members[0].columns
         out += ["", f"## Schedule: {' > '.join(cols)}"]
         for metric, title, fmt in PHASE_METRICS:
@@ -328,7 +326,7 @@ def interval_summary(groups: Sequence[Group]) -> str:
     difference from and probability of improving on dqn-er): what ``trackshift report``
     prints."""
     out: list[str] = []
-    for _sig, members in _schedules(groups):
+    for _sig, members in schedules(groups):
         if len(members[0].signature) < 2 or benchmark.is_multitask(members[0].runs[0]):
             continue  # nothing continual, or a reference
         section = _interval_section(members)
@@ -520,7 +518,7 @@ def _reference_section(members: Sequence[Group], every_run: Sequence[Run]) -> li
     """Continual World's forward transfer and the revisits' recovery, against the single-task
     and multi-task references the report holds (trackshift/report/benchmark.py); nothing when
     the schedule has one sub-task or no reference is in the report."""
-    schedule = [(t, ov) for t, ov in members[0].signature]
+    schedule = list(members[0].signature)
     if len(schedule) < 2 or benchmark.is_multitask(members[0].runs[0]):
         return []  # nothing continual, or a reference itself
     refs = benchmark.references(every_run, schedule)
