@@ -30,6 +30,7 @@ COMMANDS: dict[str, tuple[str, str, str]] = {
     ),
     "sweep": ("trackshift.run.sweep", "main", "run presets x seeds as parallel runs, then report"),
     "view": ("trackshift.tools.view", "main", "open a run's Rerun recordings in the viewer"),
+    "play": ("trackshift.tools.play", "main", "run a trained policy in the env, reward per step"),
     "router": ("trackshift.tools.router", "main", "run a Zenoh router for multi-host deployments"),
     "bench": ("trackshift.tools.bench", "main", "benchmarks: simulator, Zenoh, end to end"),
 }
