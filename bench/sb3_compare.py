@@ -2,11 +2,12 @@
 
 The env is ``trackshift/LineFollower-v0`` on the straight track; its raw (5, 100, 3) RGB observation
 is turned into the deep learners' state, 3 stacked grayscale frames (3, 5, 100) uint8, with the
-learner's own luma (``FrameStack.gray``). The Q-network is the paper's CNN (docs/METHODS.md):
-trackshift's ``QNetwork.features`` as SB3's features extractor and ``net_arch=[100, 100]``, 48,613
-parameters (checked). Settings as the dqn-er preset: plain SGD lr 1e-2, gamma 0.75, Huber loss,
-batch 16, buffer 10,000, one gradient step per env step, target copy every 500 steps, one torch
-thread. Needs the ``bench`` extra (``pip install -e '.[bench]'``).
+learner's own luma (``trackshift.sb3.GrayStack``). The Q-network is the paper's CNN
+(docs/METHODS.md): trackshift's ``QNetwork.features`` as SB3's features extractor
+(``trackshift.sb3.QNetworkFeatures``) and ``net_arch=[100, 100]``, 48,613 parameters (checked).
+Settings as the dqn-er preset: plain SGD lr 1e-2, gamma 0.75, Huber loss, batch 16, buffer
+10,000, one gradient step per env step, target copy every 500 steps, one torch thread. Needs
+the ``bench`` extra (``pip install -e '.[bench]'``).
 
     .venv/bin/python bench/sb3_compare.py [--steps 3000]
 """
@@ -23,51 +24,13 @@ from typing import Any
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import gymnasium as gym
-import numpy as np
 import torch
-from gymnasium import spaces
 
-import services.simulator  # noqa: F401  (registers trackshift/LineFollower-v0)
-from services.policy.network import N_PARAMETERS, QNetwork
-from services.policy.observation import FrameStack
+import trackshift  # noqa: F401  (registers trackshift/LineFollower-v0)
+from services.policy.network import N_PARAMETERS
+from trackshift.sb3 import GrayStack, QNetworkFeatures
 
 LEARNING_STARTS = 100
-
-
-class GrayStack(gym.Wrapper):  # type: ignore[type-arg]
-    """(5, 100, 3) RGB -> the last 3 grayscale frames (3, 5, 100), oldest first; reset fills it."""
-
-    def __init__(self, env: gym.Env, k: int = 3) -> None:  # type: ignore[type-arg]
-        super().__init__(env)
-        self.stack = np.zeros((k, 5, 100), dtype=np.uint8)
-        self.observation_space = spaces.Box(0, 255, (k, 5, 100), dtype=np.uint8)
-
-    def reset(self, **kwargs: Any) -> tuple[np.ndarray, dict[str, Any]]:
-        obs, info = self.env.reset(**kwargs)
-        self.stack[:] = FrameStack.gray(obs)
-        return self.stack.copy(), info
-
-    def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        obs, reward, terminated, truncated, info = self.env.step(action)
-        self.stack[:-1] = self.stack[1:]
-        self.stack[-1] = FrameStack.gray(obs)
-        return self.stack.copy(), float(reward), terminated, truncated, info
-
-
-def _extractor_class() -> type:
-    from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
-
-    class SpecCNN(BaseFeaturesExtractor):  # type: ignore[misc]
-        """The convolutional half of trackshift's QNetwork (flatten: 352 features)."""
-
-        def __init__(self, observation_space: spaces.Box) -> None:
-            super().__init__(observation_space, features_dim=352)
-            self.cnn = QNetwork(frames=observation_space.shape[0]).features
-
-        def forward(self, x: torch.Tensor) -> torch.Tensor:
-            return self.cnn(x)  # type: ignore[no-any-return]
-
-    return SpecCNN
 
 
 def run(steps: int, seed: int = 1) -> dict[str, Any]:
@@ -88,7 +51,7 @@ def run(steps: int, seed: int = 1) -> dict[str, Any]:
         gradient_steps=1,
         target_update_interval=500,
         policy_kwargs={
-            "features_extractor_class": _extractor_class(),
+            "features_extractor_class": QNetworkFeatures,
             "net_arch": [100, 100],
             "optimizer_class": torch.optim.SGD,
             "normalize_images": True,
