@@ -82,7 +82,7 @@ class Policy:
         self.subtask = snapshot.subtask
         """The sub-task (0-based) it was frozen after, or -1 (the initial policy)."""
         self.reason = snapshot.reason
-        """Why it was frozen (``initial``, ``subtask_end``, ``periodic``)."""
+        """Why it was frozen (``initial``, ``subtask_end``, ``periodic``, ``final``)."""
         self.metadata: dict[str, Any] = dict(snapshot.metadata)
         """The snapshot's metadata (algorithm, state encoder)."""
 
