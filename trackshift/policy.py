@@ -1,7 +1,7 @@
 """A trained policy out of a run: :func:`load_policy` and the :class:`Policy` it returns.
 
 A run's learner writes every policy it freezes to ``snapshots/v<version>.snap`` (the initial one is
-v0, then one at each sub-task's end and, with a snapshot period, periodic ones). Such a file is read
+v0, then one at each sub-task's end). Such a file is read
 as data: decoded and validated as a ``PolicySnapshot`` message (``protocol.codec``), its weights
 checked in full, checksum included, by :meth:`GreedyPolicy.from_snapshot` (the evaluator's own
 path), never unpickled.

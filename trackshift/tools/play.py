@@ -67,7 +67,7 @@ def play_episode(
     """
     obs, info = env.reset(seed=seed)
     policy.reset()
-    sink.frame(env, obs, info, None)
+    sink.frame(env, obs, info, episode, None)
     records: list[StepRecord] = []
     while True:
         action = policy.act(obs)
@@ -75,7 +75,7 @@ def play_episode(
         rec = StepRecord(episode, len(records) + 1, action, float(reward),
                          info["normalised_deviation"], terminated, truncated)  # fmt: skip
         records.append(rec)
-        sink.frame(env, obs, info, rec)
+        sink.frame(env, obs, info, episode, rec)
         if terminated or truncated:
             return records
 
@@ -94,8 +94,10 @@ class _Sinks:
         env: LineFollowerEnv,
         obs: NDArray[np.uint8],
         info: dict[str, Any],
+        episode: int,
         rec: StepRecord | None,
     ) -> None:
+        """One frame: a reset's (``rec`` None) or a step's."""
         if rec is not None:
             self.total_steps += 1
             if not self.quiet:
@@ -105,7 +107,7 @@ class _Sinks:
         if self.video is not None:
             self.video.write(env, obs, rec)
         if self.recording is not None:
-            self.recording.log(self.total_steps, obs, info, rec)
+            self.recording.log(self.total_steps, episode, obs, info, rec)
 
 
 class _Video:
@@ -162,12 +164,17 @@ class _Recording:
         self.stream.log("policy", rr.TextDocument(f"{policy!r} on {env.track.name}"), static=True)
 
     def log(
-        self, step: int, obs: NDArray[np.uint8], info: dict[str, Any], rec: StepRecord | None
+        self,
+        step: int,
+        episode: int,
+        obs: NDArray[np.uint8],
+        info: dict[str, Any],
+        rec: StepRecord | None,
     ) -> None:
         rr, s = self.rr, self.stream
         s.set_time("step", sequence=step)
+        s.set_time("episode", sequence=episode)
         if rec is not None:
-            s.set_time("episode", sequence=rec.episode)
             s.log("reward", rr.Scalars(rec.reward))
             s.log("action", rr.Scalars(rec.action + 1))  # the paper's 1..9
             if rec.deviation is not None:
