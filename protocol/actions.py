@@ -1,15 +1,16 @@
 """The 9 discrete actions of the study: (left, right) wheel speeds in m/s.
 
-Index ``i`` is the paper's action ``i + 1`` (paper, Tab. "actions"). Indices 0-2 drive straight,
-3-5 turn left (right wheel faster), 6-8 turn right (left wheel faster). Action 0 is "no movement",
-which the reward punishes with -1 (the paper, Methods, "Reward").
+Index ``i`` is the paper's action ``i + 1`` (paper, Tab. "actions"). Index 0 is "no movement",
+which the reward punishes with -1 (the paper, Methods, "Reward"), 1-2 drive straight, 3-5 turn
+left (right wheel faster), 6-8 turn right (left wheel faster). The groups and labels figures show
+are derived from the speeds, so they follow the table if it changes.
 """
 
 from __future__ import annotations
 
 from typing import Final, Literal
 
-ActionGroup = Literal["straight", "left", "right"]
+ActionGroup = Literal["stop", "straight", "left", "right", "spin"]
 
 ACTIONS: Final[tuple[tuple[float, float], ...]] = (
     (0.0, 0.0),
@@ -34,17 +35,37 @@ advances by this much a step)."""
 NO_MOVEMENT: Final[int] = 0
 """Index of the (0, 0) action, rewarded -1 (not terminal)."""
 
-ACTION_GROUPS: Final[tuple[ActionGroup, ...]] = (
-    "straight",
-    "straight",
-    "straight",
-    "left",
-    "left",
-    "left",
-    "right",
-    "right",
-    "right",
-)
-"""Direction group of each action, for the paper's action-frequency figure."""
 
-assert len(ACTION_GROUPS) == N_ACTIONS == 9
+def action_group(left: float, right: float) -> ActionGroup:
+    """What a pair of wheel speeds does: ``stop`` (both 0), ``spin`` (wheels in opposite
+    directions: turns on the spot), ``straight`` (equal speeds), ``left`` (right wheel faster: the
+    robot turns counter-clockwise), ``right`` (left wheel faster).
+
+    :param left: left wheel speed, m/s.
+    :param right: right wheel speed, m/s.
+    """
+    if left == 0.0 and right == 0.0:
+        return "stop"
+    if left * right < 0.0:
+        return "spin"
+    if left == right:
+        return "straight"
+    return "left" if right > left else "right"
+
+
+ACTION_GROUPS: Final[tuple[ActionGroup, ...]] = tuple(action_group(lw, rw) for lw, rw in ACTIONS)
+"""Group of each action (:func:`action_group` of its speeds), for the action-frequency figure."""
+
+
+def action_label(index: int) -> str:
+    """The paper's number of action ``index`` and its (left, right) wheel speeds in cm/s, e.g.
+    ``"4 (0, 5)"``: how figures and recordings name an action.
+
+    :param index: 0 .. N_ACTIONS - 1.
+    """
+    left, right = ACTIONS[index]
+    return f"{index + 1} ({left * 100:g}, {right * 100:g})"
+
+
+ACTION_LABEL_UNIT: Final[str] = "(left, right wheel speed in cm/s)"
+"""What the numbers in :func:`action_label` are, for an axis or legend title."""
