@@ -153,12 +153,15 @@ def test_the_score_figure_puts_each_episode_at_its_training_steps(tmp_path: Path
 
 
 def _uneven_run(tmp_path: Path) -> Run:
-    """Two long sub-tasks round two very short ones, whose names would overprint."""
+    """Two long sub-tasks round two very short ones, whose names would overprint (one of them
+    long enough to wrap onto two lines)."""
     tracks = ("straight", "zero", "slalom", "zero")
     doc = results_doc("dqn-er", 1, [1, 2, 3, 4], [1, 2, 3, 4], schema=2, tracks=tracks)
     for sub, steps in zip(doc["subtasks"], (50_000, 300, 300, 50_000), strict=True):
         sub["train_steps"] = steps
         sub["history"]["steps"] = steps
+    inverted = {"camera_noise": 0.1, "scene": "inverted"}
+    doc["subtasks"][1]["overrides"] = doc["settings"][1]["overrides"] = inverted
     (run,) = _runs(tmp_path / "uneven", doc)
     return run
 
@@ -177,8 +180,9 @@ def test_phase_names_sit_in_their_phase_and_never_overlap(tmp_path: Path) -> Non
         ax = fig.axes[0]
         renderer = fig.canvas.get_renderer()  # type: ignore[attr-defined]
         labels = [p.label for p in phases]
-        names = [t for t in ax.texts if t.get_text() in labels]
-        assert [t.get_text() for t in names] == labels
+        names = [t for t in ax.texts if t.get_text().replace("\n", " ") in labels]
+        assert [t.get_text().replace("\n", " ") for t in names] == labels
+        assert "\n" in names[1].get_text()  # a tall name under a short one
         boxes = [t.get_window_extent(renderer) for t in names]
         for a, b in itertools.combinations(boxes, 2):
             assert not a.overlaps(b)

@@ -243,41 +243,45 @@ def mark_phases(ax: Axes, phases: Sequence[Phase]) -> list[Text]:
     canvas.draw()
     renderer = canvas.get_renderer()
     box = ax.get_window_extent(renderer)
-    gap = 6.0  # px between names in a row
-    rows: list[list[tuple[float, float]]] = []
-    names: list[Text] = []
+    gap = 6.0  # px between names in a row, and between rows
+    rows: list[list[tuple[float, float]]] = []  # the x spans taken in each row
+    placed: list[tuple[str, float, float, int]] = []  # text, centre x, height (px), row
     for p in phases:
         text = "\n".join(textwrap.wrap(p.label, 32))
         probe = ax.text(0, 0, text, transform=None)
         extent = probe.get_window_extent(renderer)
-        width, height = extent.width, extent.height
         probe.remove()
+        half = extent.width / 2
         mid = ax.transData.transform(((p.start + p.end) / 2, 0))[0]
-        mid = min(max(mid, box.x0 + width / 2), box.x1 - width / 2)
-        span = (mid - width / 2, mid + width / 2)
+        mid = min(max(mid, box.x0 + half), box.x1 - half)
         row = next(
             (
                 k
                 for k, taken in enumerate(rows)
-                if all(span[1] + gap <= a or b + gap <= span[0] for a, b in taken)
+                if all(mid + half + gap <= a or b + gap <= mid - half for a, b in taken)
             ),
             len(rows),
         )
         if row == len(rows):
             rows.append([])
-        rows[row].append(span)
-        names.append(
-            ax.annotate(
-                text,
-                ((mid - box.x0) / box.width, 1.0),
-                xycoords="axes fraction",
-                xytext=(0, 3 + row * (height * 72 / fig.dpi + 2)),
-                textcoords="offset points",
-                ha="center",
-                va="bottom",
-                annotation_clip=False,
-            )
+        rows[row].append((mid - half, mid + half))
+        placed.append((text, mid, extent.height, row))
+    # each row sits on the tallest name of the rows below it (wrapped names are taller)
+    heights = [max(h for _t, _m, h, r in placed if r == k) for k in range(len(rows))]
+    bottoms = np.concatenate([[0.0], np.cumsum(np.asarray(heights) + gap)])
+    names = [
+        ax.annotate(
+            text,
+            ((mid - box.x0) / box.width, 1.0),
+            xycoords="axes fraction",
+            xytext=(0, (4.0 + float(bottoms[row])) * 72 / fig.dpi),
+            textcoords="offset points",
+            ha="center",
+            va="bottom",
+            annotation_clip=False,
         )
+        for text, mid, _h, row in placed
+    ]
     return names
 
 
