@@ -269,7 +269,7 @@ def mark_phases(ax: Axes, phases: Sequence[Phase]) -> list[Text]:
     # each row sits on the tallest name of the rows below it (wrapped names are taller)
     heights = [max(h for _t, _m, h, r in placed if r == k) for k in range(len(rows))]
     bottoms = np.concatenate([[0.0], np.cumsum(np.asarray(heights) + gap)])
-    names = [
+    names: list[Text] = [
         ax.annotate(
             text,
             ((mid - box.x0) / box.width, 1.0),
