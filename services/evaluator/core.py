@@ -12,7 +12,6 @@ its stats file.
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 import time
 from collections.abc import Callable
@@ -39,6 +38,8 @@ from services.common.files import atomic_write_bytes, atomic_write_json
 from services.common.ordering import InOrder
 from services.common.peers import Emit, Peers
 from services.common.runtime import write_service_stats
+from services.common.track_lines import read_line
+from services.evaluator.blueprint import PolicyTab, matrix_eval_name, schedule_tabs
 from services.evaluator.consistency import (
     check_announce,
     check_event,
@@ -124,6 +125,8 @@ class EvaluatorCore:
         """The evaluation running, if any."""
         self.cell: Cell | None = None
         self.recorder: RunRecorder | None = None
+        self.unreadable_tracks: set[str] = set()
+        """Tracks whose centre-line file was refused (warned about once, not read again)."""
         self.train_order: InOrder[Frame] = InOrder()
         self.train_t0: float | None = None
         self.train_t1: float | None = None
@@ -225,6 +228,10 @@ class EvaluatorCore:
         self.plan.add_setting(event.index, {"track": event.track, "overrides": sub.overrides})
         if event.kind == "start" and self.recorder is not None:
             self.recorder.log_subtask_boundary(event.at_step, event.index, event.track)
+            # The simulator wrote every scheduled track's line before starting the schedule.
+            facts = self.settings.schedule
+            tracks = [sub.track for sub in facts.subtasks] if facts is not None else []
+            self._record_tracks([event.track, *tracks])
 
     def on_announce(self, ann: PolicyAnnounce) -> None:
         """Accept an announcement that fits the schedule and whose snapshot, fetched now
@@ -348,6 +355,7 @@ class EvaluatorCore:
             self.retry_at = self.clock() + OPEN_RETRY_S
             return self.retry_at
         self.job_t0 = self.clock()
+        self._record_tracks([setting["track"]])
         self.log.info("evaluating %s on %s for %d steps", job.name, env, job.steps)
         return None
 
@@ -357,17 +365,7 @@ class EvaluatorCore:
         fresh = frame.seq > job.last_seq
         action = job.on_frame(frame)
         if fresh and action is not None and self.recorder is not None:
-            self.recorder.log_eval_step(
-                job.name,
-                frame.step,
-                frame.sim_time,
-                frame.image,
-                frame.pose,
-                frame.deviation,
-                action,
-                frame.reward,
-                track=job.setting["track"],
-            )
+            self._record_eval_step(job, frame, action)
         if action is not None:
             left, right = ACTIONS[action]
             self.emit(
@@ -391,7 +389,10 @@ class EvaluatorCore:
         self.eval_steps_done += job.stats.steps
         self.eval_frames_ahead += job.ahead
         if cell.row < 0:
-            self.curve.append(curve_point(cell, job.stats))
+            point = curve_point(cell, job.stats)
+            self.curve.append(point)
+            if self.recorder is not None:
+                self.recorder.log_curve_point(cell.at_step, float(point["reward_per_step"]))
         else:
             result = self.plan.record(cell, job.stats, list(job.actions.counts))
             if self.run_dir is not None and cell.block == 0:
@@ -407,9 +408,7 @@ class EvaluatorCore:
         """A matrix cell's last block is in: its summary, and the last-policy result of the
         sub-task it is the own cell of (a revisited setting's is its first column's cell)."""
         if self.recorder is not None:
-            name = job_name(
-                dataclasses.replace(cell, block=0), self.plan.settings[cell.column]["track"]
-            )
+            name = matrix_eval_name(cell.row, cell.column, self.plan.settings[cell.column]["track"])
             self.recorder.log_eval_summary(name, list(result.action_counts))
         if self.plan.own(cell.row, cell.column):
             self._publish_last_policy(cell.row - 1, result)
@@ -531,7 +530,63 @@ class EvaluatorCore:
         n = 1
         while (folder / f"evaluator-{n}.rrd").exists():
             n += 1
-        return RunRecorder(folder / f"evaluator-{n}.rrd", self.keys.run_id)
+        return RunRecorder(
+            folder / f"evaluator-{n}.rrd",
+            self.keys.run_id,
+            tabs=self._recording_tabs(),
+            curve=self.settings.curve_steps > 0,
+            live_url=self.settings.rerun_connect,
+        )
+
+    def _recording_tabs(self) -> list[PolicyTab]:
+        """The recording's evaluation tabs, from the schedule the run will follow (none when it
+        is not known in advance)."""
+        facts = self.settings.schedule
+        if facts is None:
+            return []
+        plan = self._new_plan()
+        for i, sub in enumerate(facts.subtasks):
+            plan.add_setting(i, {"track": sub.track, "overrides": dict(sub.overrides)})
+        return schedule_tabs(plan, facts.count)
+
+    def _record_tracks(self, tracks: list[str]) -> None:
+        """Draw the centre lines the simulator left in the run directory (written before it
+        starts the schedule or opens an env) of the tracks not drawn yet."""
+        rec = self.recorder
+        if rec is None or self.run_dir is None:
+            return
+        for track in tracks:
+            if rec.has_track(track) or track in self.unreadable_tracks:
+                continue
+            try:
+                line = read_line(self.run_dir, track)
+            except ValueError as exc:
+                self.unreadable_tracks.add(track)
+                self.log.warning("track %s not drawn in the recording: %s", track, exc)
+                continue
+            if line is not None:
+                rec.log_track(track, line)
+
+    def _record_eval_step(self, job: EvalJob, frame: Frame, action: int) -> None:
+        """One evaluation step into the recording: a matrix cell's blocks one after the other
+        on its ``eval_step``, a learning-curve point's deviation and reward."""
+        rec, cell = self.recorder, self.cell
+        assert rec is not None and cell is not None
+        if cell.row < 0:
+            rec.log_curve_step(cell.version, frame.step, frame.deviation, frame.reward)
+            return
+        track = job.setting["track"]
+        rec.log_eval_step(
+            matrix_eval_name(cell.row, cell.column, track),
+            cell.block * self.plan.block_steps + frame.step,
+            frame.sim_time,
+            frame.image,
+            frame.pose,
+            frame.deviation,
+            action,
+            frame.reward,
+            track=track,
+        )
 
     # -- crash recovery ---------------------------------------------------------------------
     def checkpoint(self) -> None:

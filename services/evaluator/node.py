@@ -6,6 +6,8 @@ what the core emits, so nothing blocks inside a callback.
 
 from __future__ import annotations
 
+import argparse
+import dataclasses
 import logging
 import queue
 import time
@@ -33,7 +35,7 @@ from services.common.ordering import digest_of
 from services.common.runtime import run_service
 from services.common.zenoh_peers import ZenohPeers
 from services.evaluator.core import EvaluatorCore
-from services.evaluator.settings import EvaluatorSettings, resolve
+from services.evaluator.settings import EvaluatorSettings, check_viewer_url, resolve
 
 TRAIN = TRAIN_ENV
 
@@ -174,4 +176,21 @@ def main(argv: Sequence[str] | None = None) -> int:
         argv,
         resolve,
         EvaluatorNode,
+        add_args=_add_args,
+        apply_args=_apply_args,
     )
+
+
+def _add_args(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--rerun-connect",
+        metavar="URL",
+        help="also stream the recording to the Rerun viewer at this URL "
+        "(e.g. rerun+http://127.0.0.1:9876/proxy); the .rrd file is written either way",
+    )
+
+
+def _apply_args(settings: EvaluatorSettings, args: argparse.Namespace) -> EvaluatorSettings:
+    if args.rerun_connect is None:
+        return settings
+    return dataclasses.replace(settings, rerun_connect=check_viewer_url(args.rerun_connect))

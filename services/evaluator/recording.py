@@ -47,6 +47,7 @@ import numpy as np
 import rerun as rr
 
 from protocol.actions import N_ACTIONS
+from protocol.deviation import normalised_deviation
 from services.evaluator import blueprint as bp
 
 log = logging.getLogger(__name__)
@@ -98,6 +99,8 @@ class _Series:
     make_columns: ColumnMaker
     with_sim_time: bool = True
     with_episode: bool = False
+    timeline: str = bp.STEP_TIMELINE
+    """The sequence timeline of its rows (``eval_step`` for an evaluation's)."""
     steps: list[int] = field(default_factory=list)
     sim_times: list[float] = field(default_factory=list)
     episodes: list[int] = field(default_factory=list)
@@ -114,13 +117,14 @@ class _Series:
     def send(self, stream: rr.RecordingStream) -> None:
         if not self.steps:
             return
-        indexes = [rr.TimeColumn(bp.STEP_TIMELINE, sequence=np.asarray(self.steps, np.int64))]
+        indexes = [rr.TimeColumn(self.timeline, sequence=np.asarray(self.steps, np.int64))]
         if self.with_sim_time:
             indexes.append(
                 rr.TimeColumn(bp.SIM_TIME_TIMELINE, duration=np.asarray(self.sim_times, np.float64))
             )
         if self.with_episode:
-            indexes.append(rr.TimeColumn("episode", sequence=np.asarray(self.episodes, np.int64)))
+            episodes = np.asarray(self.episodes, np.int64)
+            indexes.append(rr.TimeColumn(bp.EPISODE_TIMELINE, sequence=episodes))
         stream.send_columns(self.entity, indexes=indexes, columns=self.make_columns(self.values))
         self.steps.clear()
         self.sim_times.clear()
@@ -176,8 +180,12 @@ class RunRecorder:
     :param flush_interval: also flush when this many seconds passed since the last flush (checked
         on each logging call; ``None`` disables the time trigger).
     :param eval_camera_every: log an evaluation's camera every this many of its steps.
-    :param eval_names: evaluations known in advance, so the first blueprint already has their
-        tabs; an unknown name re-sends the blueprint when it first appears.
+    :param tabs: the evaluation tabs of the layout (`blueprint.schedule_tabs`), known before
+        the run: the blueprint is sent once, with the file's first bytes. An evaluation not in
+        them is recorded all the same (the entity tree shows it) but has no tab of its own.
+    :param curve: the layout has the learning-curve tab.
+    :param live_url: also stream to the Rerun viewer at this gRPC URL (e.g.
+        ``rerun+http://127.0.0.1:9876/proxy``); the file is written either way.
     :param overwrite: replace an existing file at ``path`` instead of refusing.
     :param flush_timeout: seconds a flush may wait for Rerun's writer before giving up (logged).
     """
@@ -192,7 +200,9 @@ class RunRecorder:
         flush_every: int = 500,
         flush_interval: float | None = 2.0,
         eval_camera_every: int = 1,
-        eval_names: Sequence[str] = (),
+        tabs: Sequence[bp.PolicyTab] = (),
+        curve: bool = True,
+        live_url: str | None = None,
         overwrite: bool = False,
         flush_timeout: float = 10.0,
     ) -> None:
@@ -223,16 +233,25 @@ class RunRecorder:
         self._train_image_shape: tuple[int, ...] | None = None
         self._tracks: dict[str, np.ndarray] = {}
         self._evals: dict[str, _EvalState] = {}
-        self._eval_names: list[str] = list(dict.fromkeys(eval_names))
+        self._views = {view.name: view for tab in tabs for view in tab.views}
         self._series: dict[str, _Series] = {}
 
         self._stream = rr.RecordingStream(application_id, recording_id=run_id)
         # Only our two timelines: the wall-clock `log_time` would make row-wise and columnar
         # entities differ and adds nothing a run's own timelines do not say.
         self._stream.set_log_time_enabled(False)
-        self._stream.save(self.path, default_blueprint=bp.default_blueprint(self._eval_names))
+        sinks: list[Any] = [rr.FileSink(self.path)]
+        if live_url is not None:
+            sinks.append(rr.GrpcSink(live_url))
+        # The layout is known before any data, so it is sent once (with each sink's first bytes).
+        self._stream.set_sinks(*sinks, default_blueprint=bp.default_blueprint(tabs, curve=curve))
         self._stream.send_recording_name(f"{run_id} ({self.path.stem})")
         self._log_static_styles()
+        self._stream.log(
+            bp.ACTIONS_LEGEND,
+            rr.TextDocument(bp.actions_legend(), media_type=rr.MediaType.MARKDOWN),
+            static=True,
+        )
 
         # A normal interpreter exit (sys.exit, end of main, an exception) must not drop the rows
         # still buffered in Python; the closure holds only a weak reference, so no leak.
@@ -249,10 +268,11 @@ class RunRecorder:
     # ----------------------------------------------------------------------------- public API
 
     def log_track(self, name: str, centre_xy: np.ndarray) -> None:
-        """Log a track's centre line for the top-down views (static, once per track).
+        """Draw a track's centre line in the top-down view of every evaluation on it (static):
+        those of the layout at once, later ones when they start.
 
-        :param name: the track's name (e.g. ``"zero"``); an evaluation whose name is this or ends
-            in ``/<name>`` draws it (or the one given as ``track=`` to `log_eval_step`).
+        :param name: the track as the schedule names it (e.g. ``"zero"``); an evaluation draws
+            its layout view's track, else the one given as ``track=`` to `log_eval_step`.
         :param centre_xy: the centre polyline, shape (N, 2), metres.
         """
         xy = np.asarray(centre_xy, dtype=np.float64)
@@ -263,11 +283,18 @@ class RunRecorder:
         with self._lock:
             self._check_open()
             self._tracks[name] = xy
-            self._log_strip(bp.track_path(name), xy)
+            for view in self._views.values():
+                if view.track == name:
+                    self._eval_state(view.name, None)
             for eval_name, state in self._evals.items():
                 if state.track == name and not state.track_logged:
                     self._log_eval_track(eval_name, state)
             self._count_call()
+
+    def has_track(self, name: str) -> bool:
+        """Whether `log_track` was called for ``name``."""
+        with self._lock:
+            return name in self._tracks
 
     def log_train_frame(
         self, step: int, sim_time: float, reward: float, image: np.ndarray | None
@@ -366,18 +393,20 @@ class RunRecorder:
         *,
         track: str | None = None,
     ) -> None:
-        """Log one step of a frozen-policy evaluation.
+        """Log one step of a frozen-policy evaluation (on the ``eval_step`` timeline).
 
-        :param name: the evaluation, e.g. ``"subtask0/straight"`` (entities under ``eval/<name>``).
-        :param step: the evaluation env's step.
-        :param sim_time: the evaluation env's simulated time, seconds.
+        :param name: the evaluation, e.g. ``"after_s2/s3_slalom"`` (entities under
+            ``eval/<name>``, `blueprint.matrix_eval_name`).
+        :param step: the evaluation's step (a cell's later blocks continue its count).
+        :param sim_time: the evaluation env's simulated time, seconds (not recorded: ``eval_step``
+            says it, 0.2 s a step; kept so the caller passes the frame as it is).
         :param image: the camera frame the policy saw, (H, W, 3) uint8.
         :param pose: (x, y, heading) of the robot, metres and radians.
-        :param deviation: the line's left-edge column d, or ``None`` when the line was lost.
-        :param action: the chosen action index, 0..8.
+        :param deviation: the line's left-edge column d in pixels, or ``None`` when the line was
+            lost; recorded normalised, (d - W/2)/(W/2), as the report shows it.
+        :param action: the chosen action index, 0..8; recorded as the paper's 1..9.
         :param reward: the step's reward.
-        :param track: the track drawn in the top-down view; by default the track logged under
-            ``name`` or under its last ``/`` segment.
+        :param track: the track drawn in the top-down view; by default the layout's.
         """
         if not isinstance(name, str) or not name or name.startswith("/"):
             raise ValueError(f"name: expected a non-empty relative entity name, got {name!r}")
@@ -398,29 +427,56 @@ class RunRecorder:
                         f"image: shape {img.shape} differs from evaluation {name!r}'s first frame "
                         f"{state.image_shape}"
                     )
-                cam = self._get_series(bp.eval_path(name, "camera"), _image_columns)
-                cam.append(step, img.copy(), sim_time)
+                self._eval_series(name, "camera", _image_columns).append(step, img.copy())
             xy = _topdown(pose[0], pose[1])
-            self._get_series(bp.eval_path(name, "topdown/robot"), _point_columns).append(
-                step, xy, sim_time
-            )
+            self._eval_series(name, "topdown/robot", _point_columns).append(step, xy)
             last = state.last_xy
             if last is not None and math.dist(last, xy) <= _RESET_JUMP_M:
-                self._get_series(bp.eval_path(name, "topdown/trajectory"), _segment_columns).append(
-                    step, (last, xy), sim_time
+                self._eval_series(name, "topdown/trajectory", _segment_columns).append(
+                    step, (last, xy)
                 )
             state.last_xy = xy
             if deviation is not None:
-                self._get_series(bp.eval_path(name, "deviation"), _scalar_columns).append(
-                    step, deviation, sim_time
+                self._eval_series(name, "deviation", _scalar_columns).append(
+                    step, normalised_deviation(deviation)
                 )
-            self._get_series(bp.eval_path(name, "action"), _scalar_columns).append(
-                step, int(action), sim_time
-            )
-            self._get_series(bp.eval_path(name, "reward"), _scalar_columns).append(
-                step, reward, sim_time
-            )
+            self._eval_series(name, "action", _scalar_columns).append(step, int(action) + 1)
+            self._eval_series(name, "reward", _scalar_columns).append(step, reward)
             state.calls += 1
+            self._count_call()
+
+    def log_curve_step(
+        self, version: int, step: int, deviation: float | None, reward: float
+    ) -> None:
+        """Log one step of a learning-curve evaluation (a periodic snapshot's short run): its
+        deviation (normalised) and reward, on ``eval_step``; no camera or map.
+
+        :param version: the snapshot's policy version.
+        :param step: the evaluation's step.
+        :param deviation: d in pixels, or ``None`` when the line was lost.
+        :param reward: the step's reward.
+        """
+        with self._lock:
+            self._check_open()
+            if deviation is not None:
+                self._curve_series(bp.CURVE_DEVIATION, version).append(
+                    step, normalised_deviation(deviation)
+                )
+            self._curve_series(bp.CURVE_REWARD, version).append(step, reward)
+            self._count_call()
+
+    def log_curve_point(self, at_step: int, reward_per_step: float) -> None:
+        """Log a learning-curve point: a snapshot's reward per evaluation step, at the training
+        step it was taken (the ``step`` timeline).
+
+        :param at_step: the training step of the snapshot.
+        :param reward_per_step: its evaluation's mean reward per step.
+        """
+        with self._lock:
+            self._check_open()
+            self._get_series(bp.CURVE_REWARD_PER_STEP, _scalar_columns, with_sim_time=False).append(
+                at_step, reward_per_step
+            )
             self._count_call()
 
     def log_eval_summary(self, name: str, action_counts: list[int]) -> None:
@@ -504,27 +560,41 @@ class RunRecorder:
         *,
         with_sim_time: bool = True,
         with_episode: bool = False,
+        timeline: str = bp.STEP_TIMELINE,
     ) -> _Series:
         series = self._series.get(entity)
         if series is None:
-            series = _Series(entity, make_columns, with_sim_time, with_episode)
+            series = _Series(entity, make_columns, with_sim_time, with_episode, timeline)
             self._series[entity] = series
         return series
+
+    def _eval_series(self, name: str, leaf: str, make_columns: ColumnMaker) -> _Series:
+        return self._get_series(
+            bp.eval_path(name, leaf),
+            make_columns,
+            with_sim_time=False,
+            timeline=bp.EVAL_STEP_TIMELINE,
+        )
+
+    def _curve_series(self, root: str, version: int) -> _Series:
+        entity = bp.curve_path(root, version)
+        if entity not in self._series:
+            label = "deviation" if root == bp.CURVE_DEVIATION else "reward"
+            self._stream.log(entity, rr.SeriesLines(names=f"{label} v{version}"), static=True)
+        return self._get_series(
+            entity, _scalar_columns, with_sim_time=False, timeline=bp.EVAL_STEP_TIMELINE
+        )
 
     def _eval_state(self, name: str, track: str | None) -> _EvalState:
         state = self._evals.get(name)
         if state is not None:
             return state
-        if track is None:
-            track = name if name in self._tracks else name.rsplit("/", 1)[-1]
-        state = _EvalState(track=track)
+        view = self._views.get(name)
+        state = _EvalState(track=view.track if view is not None else track)
         self._evals[name] = state
         if state.track in self._tracks:
             self._log_eval_track(name, state)
         self._log_eval_styles(name)
-        if name not in self._eval_names:
-            self._eval_names.append(name)
-            self._stream.send_blueprint(bp.default_blueprint(self._eval_names))
         return state
 
     def _log_eval_track(self, name: str, state: _EvalState) -> None:
@@ -561,14 +631,15 @@ class RunRecorder:
                 bp.TRAIN_SUBTASK_INDEX,
                 rr.SeriesLines(names="sub-task", interpolation_mode="StepAfter"),
             ),
+            (bp.CURVE_REWARD_PER_STEP, rr.SeriesPoints(names="reward per step", marker_sizes=4.0)),
         ]
         for entity, style in styles:
             self._stream.log(entity, style, static=True)
 
     def _log_eval_styles(self, name: str) -> None:
         styles: list[tuple[str, Any]] = [
-            (bp.eval_path(name, "deviation"), rr.SeriesLines(names="deviation d")),
-            (bp.eval_path(name, "action"), rr.SeriesPoints(names="action", marker_sizes=2.0)),
+            (bp.eval_path(name, "deviation"), rr.SeriesLines(names=bp.DEVIATION_LABEL)),
+            (bp.eval_path(name, "action"), rr.SeriesPoints(names="action 1-9", marker_sizes=2.0)),
             (bp.eval_path(name, "reward"), rr.SeriesLines(names="reward")),
             (
                 bp.eval_path(name, "topdown/robot"),

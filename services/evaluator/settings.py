@@ -54,6 +54,10 @@ class EvaluatorSettings:
     """World ``start_heading_deg`` of every evaluation env (degrees; 0: the setting's own)."""
     curve_window: int = 500
     """Training steps per window of the training curve (``train_curve`` in results.json)."""
+    rerun_connect: str | None = None
+    """Also stream the recording to a Rerun viewer at this gRPC URL (``--rerun-connect`` of
+    ``trackshift evaluator`` and ``trackshift up``); not part of the experiment: the results do
+    not depend on it, so it is a flag, not a field of the experiment file."""
 
     def eval_overrides(self) -> dict[str, float]:
         """The world overrides laid over every evaluation env's setting: only those that are
@@ -112,3 +116,28 @@ def _number(ev: dict[str, Any], key: str, top: float) -> float:
     if not number or not 0 <= value <= top:  # NaN fails the comparison too
         raise ConfigError.of_field(f"[evaluator].{key}", f"a number in 0..{top:g}, got {value!r}")
     return float(value)
+
+
+VIEWER_SCHEMES = ("rerun://", "rerun+http://", "rerun+https://")
+"""How a Rerun viewer's gRPC URL starts (rerun-sdk 0.41), e.g.
+``rerun+http://127.0.0.1:9876/proxy``."""
+
+
+def check_viewer_url(url: str, flag: str = "--rerun-connect") -> str:
+    """A Rerun viewer URL, checked: a known scheme, a host and port, the ``/proxy`` path.
+
+    :raises ConfigError: naming ``flag`` and the expected form.
+    """
+    from urllib.parse import urlsplit
+
+    scheme = next((s for s in VIEWER_SCHEMES if url.startswith(s)), None)
+    try:
+        parts = urlsplit("http://" + url[len(scheme) :]) if scheme else None
+        port = parts.port if parts else None
+    except ValueError:
+        parts = port = None
+    if parts is None or not parts.hostname or port is None or parts.path != "/proxy":
+        raise ConfigError.of_field(
+            flag, f"a Rerun viewer URL like rerun+http://127.0.0.1:9876/proxy, got {url!r}"
+        )
+    return url

@@ -39,6 +39,7 @@ from protocol.messages import Command, EnvControl, EnvControlReply, RunDone, Sub
 from services.common import statefile
 from services.common.peers import Emit
 from services.common.runtime import write_service_stats
+from services.common.track_lines import write_line
 from services.simulator.checkpoint import read_runner
 from services.simulator.control import Refused, check_env, check_open
 from services.simulator.floor import floor_for
@@ -177,7 +178,11 @@ class SimulatorCore:
         t0 = self.clock()
         names = list(dict.fromkeys(sub.track for sub in self.settings.schedule.subtasks))
         for name in names:
-            floor_for(load_track(name))
+            track = load_track(name)
+            floor_for(track)
+            if self.run_dir is not None and self.settings.shard == 0:
+                # The evaluator's recording draws the line; it may not load tracks itself.
+                write_line(self.run_dir, name, track.points)
         self.log.info("floors of %s ready in %.1f s", ", ".join(names), self.clock() - t0)
         self._recovery()
 

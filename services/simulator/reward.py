@@ -7,18 +7,10 @@ no-movement action (not terminal). Paper, Eq. "reward".
 from __future__ import annotations
 
 from protocol.actions import NO_MOVEMENT
-from services.simulator.camera import WIDTH
+from protocol.deviation import normalised_deviation
 
 LOST_REWARD = -1.0
 """Reward when the line is lost (terminal) or the robot is told not to move."""
-
-
-def normalised_deviation(d: float | None) -> float | None:
-    """(d - W/2) / (W/2) in [-1, 1], or None when there is no edge.
-
-    :param d: the deviation in pixels, or None
-    """
-    return None if d is None else (d - WIDTH / 2) / (WIDTH / 2)
 
 
 def reward(d: float | None, action: int) -> tuple[float, bool]:
@@ -32,4 +24,4 @@ def reward(d: float | None, action: int) -> tuple[float, bool]:
         return LOST_REWARD, True
     if action == NO_MOVEMENT:
         return LOST_REWARD, False
-    return 0.5 - abs((d - WIDTH / 2) / (WIDTH / 2)), False
+    return 0.5 - abs(normalised_deviation(d)), False

@@ -19,10 +19,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from protocol.actions import ACTIONS, CONTROL_PERIOD, N_ACTIONS, NO_MOVEMENT
+from protocol.deviation import normalised_deviation
 from services.common.statefile import expect_floats
 from services.simulator.camera import HEIGHT, WIDTH, colour, detect_left_edge, sample_coverage
 from services.simulator.floor import floor_for
-from services.simulator.reward import normalised_deviation, reward
+from services.simulator.reward import reward
 from services.simulator.robot import Robot
 from services.simulator.scenes import get_scene
 from services.simulator.tracks import CAMERA_AHEAD, Track, load_track

@@ -17,22 +17,24 @@ from trackshift.tools import view
 from trackshift.tools.rrd import read_contents, repair_recording, verify_recording
 
 REPO = Path(__file__).resolve().parents[2]
-EVAL = "subtask0/straight"
+EVAL = "after_s1/s1_straight"
+LAYOUT = [bp.PolicyTab("after S1 straight", (bp.EvalView(EVAL, "on S1 straight", "straight"),))]
 
 
 def _image(value: int) -> np.ndarray:
     return np.full((5, 100, 3), value, dtype=np.uint8)
 
 
-def _reward_values(path: Path) -> list[float]:
+def _values(path: Path, entity: str, timeline: str) -> list[float]:
+    """A scalar entity's values in time order."""
     from rerun.chunk import RrdReader
 
     values: list[float] = []
     steps: list[int] = []
     for chunk in RrdReader(path).stream():
-        if chunk.entity_path == f"/{bp.TRAIN_REWARD}" and not chunk.is_static:
+        if chunk.entity_path == f"/{entity}" and not chunk.is_static:
             batch = chunk.to_record_batch()
-            steps += batch.column(bp.STEP_TIMELINE).to_pylist()
+            steps += batch.column(timeline).to_pylist()
             column = next(n for n in batch.schema.names if n.endswith("scalars"))
             values += [row[0] for row in batch.column(column).to_pylist()]
     return [v for _, v in sorted(zip(steps, values, strict=True))]
@@ -40,7 +42,7 @@ def _reward_values(path: Path) -> list[float]:
 
 def _write_tiny(path: Path, **kwargs: object) -> None:
     """Call every method once or a few times, with known counts."""
-    with RunRecorder(path, "run-tiny", camera_every=10, **kwargs) as rec:  # type: ignore[arg-type]
+    with RunRecorder(path, "run-tiny", camera_every=10, tabs=LAYOUT, **kwargs) as rec:  # type: ignore[arg-type]
         rec.log_track("straight", np.array([[0.0, 0.0], [40.0, 0.0]]))
         rec.log_subtask_boundary(0, 0, "straight")
         for step in range(25):
@@ -54,6 +56,9 @@ def _write_tiny(path: Path, **kwargs: object) -> None:
             deviation = None if step == 3 else 37.5
             rec.log_eval_step(EVAL, step, 0.2 * step, _image(9), (x, 0.0, 0.0), deviation, 4, 0.4)
         rec.log_eval_summary(EVAL, [0, 0, 0, 0, 12, 0, 0, 0, 0])
+        for step in range(4):
+            rec.log_curve_step(3, step, None if step == 2 else 50.0, 0.5)
+        rec.log_curve_point(20, 0.5)
 
 
 @pytest.mark.timeout(120)
@@ -82,28 +87,47 @@ def test_every_method_lands_on_its_entity_with_the_expected_rows(tmp_path: Path)
         e(EVAL, "deviation"): 11,  # line lost at step 3
         e(EVAL, "action"): 12,
         e(EVAL, "reward"): 12,
+        bp.curve_path(bp.CURVE_DEVIATION, 3): 3,  # line lost at step 2
+        bp.curve_path(bp.CURVE_REWARD, 3): 4,
+        bp.CURVE_REWARD_PER_STEP: 1,
     }
     assert {
-        bp.track_path("straight"),
         e(EVAL, "topdown/track"),
         e(EVAL, "action_histogram"),
+        bp.ACTIONS_LEGEND,
     } <= contents.static
     assert contents.timelines[bp.TRAIN_REWARD] == {"step", "sim_time"}
     assert contents.timelines[bp.TRAIN_EPSILON] == {"step"}
     assert contents.timelines[bp.TRAIN_EPISODE_RETURN] == {"step", "episode"}
-    assert contents.timelines[e(EVAL, "camera")] == {"step", "sim_time"}
-    assert contents.blueprints >= 1
-    assert _reward_values(path) == pytest.approx([0.01 * s for s in range(25)])
+    # Evaluations on their own timeline, the learning curve's points on training steps.
+    assert contents.timelines[e(EVAL, "camera")] == {"eval_step"}
+    assert contents.timelines[bp.curve_path(bp.CURVE_REWARD, 3)] == {"eval_step"}
+    assert contents.timelines[bp.CURVE_REWARD_PER_STEP] == {"step"}
+    assert contents.blueprints == 1
+    assert _values(path, bp.TRAIN_REWARD, "step") == pytest.approx([0.01 * s for s in range(25)])
+    # The report's units: deviation (d - W/2)/(W/2) (37.5 px is -0.25), actions 1-9.
+    assert _values(path, e(EVAL, "deviation"), "eval_step") == pytest.approx([-0.25] * 11)
+    assert _values(path, e(EVAL, "action"), "eval_step") == [5.0] * 12
 
 
 @pytest.mark.timeout(60)
-def test_a_new_evaluation_resends_the_blueprint(tmp_path: Path) -> None:
+def test_the_blueprint_is_sent_once_and_tracks_reach_every_view_on_them(tmp_path: Path) -> None:
     path = tmp_path / "run.rrd"
-    with RunRecorder(path, "run-bp", eval_names=["subtask0/straight"]) as rec:
-        for name in ("subtask0/straight", "subtask0/zero", "subtask1/zero"):
-            rec.log_eval_step(name, 0, 0.0, _image(1), (0.0, 0.0, 0.0), 40.0, 2, 0.4)
-    # the initial one (already naming subtask0/straight) and one per unknown evaluation
-    assert read_contents(path).blueprints == 3
+    views = (bp.EvalView("untrained/s1_zero", "on S1 zero", "zero"),
+             bp.EvalView("untrained/s2_straight", "on S2 straight", "straight"))  # fmt: skip
+    tabs = [bp.PolicyTab("untrained (v0)", views)]
+    with RunRecorder(path, "run-bp", tabs=tabs) as rec:
+        rec.log_track("zero", np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0]]))
+        # An evaluation outside the layout: recorded, its track drawn, no blueprint re-sent.
+        rec.log_eval_step("extra/zero", 0, 0.0, _image(1), (0.0, 0.0, 0.0), 40.0, 2, 0.4,
+                          track="zero")  # fmt: skip
+    contents = read_contents(path)
+    assert contents.blueprints == 1
+    # Drawn before the evaluation ran (the layout knows its track); none for a track not logged.
+    assert {"eval/untrained/s1_zero/topdown/track", "eval/extra/zero/topdown/track"} <= (
+        contents.static
+    )
+    assert "eval/untrained/s2_straight/topdown/track" not in contents.static
 
 
 @pytest.mark.timeout(60)

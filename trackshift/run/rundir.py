@@ -5,7 +5,8 @@ The layout, by the writers: ``config.json`` (``up``, the resolved experiment), `
 (the evaluator, atomically and last: its presence means the run is complete), ``episodes.csv``
 and ``traces/`` (the evaluator), ``state/`` (the simulator's checkpoints and action log),
 ``checkpoints/`` and ``snapshots/`` (the learner), ``stats/<service>.json`` (every service),
-``recordings/`` (the evaluator's Rerun files), ``logs/<service>.log`` (``up``), and the lock
+``recordings/`` (the evaluator's Rerun files), ``tracks/`` (the simulator's track centre lines,
+drawn by the recording), ``logs/<service>.log`` (``up``), and the lock
 files ``.<owner>.lock``.
 """
 
@@ -19,6 +20,7 @@ from typing import TYPE_CHECKING, Any
 
 from services.common.config_file import ConfigError
 from services.common.runlock import RunDirInUse, is_lock_file, probe
+from services.common.track_lines import TRACKS_DIR
 
 # The report and `view` read the layout from here: what resuming needs is imported where it is
 # used, so that they do not pay for numpy.
@@ -35,9 +37,10 @@ SNAPSHOTS = "snapshots"
 STATS = "stats"
 RECORDINGS = "recordings"
 LOGS = "logs"
+TRACKS = TRACKS_DIR
 
 RUN_FILES = frozenset({CONFIG, RESULTS, EPISODES})
-RUN_FOLDERS = frozenset({CHECKPOINTS, LOGS, RECORDINGS, SNAPSHOTS, STATE, STATS, TRACES})
+RUN_FOLDERS = frozenset({CHECKPOINTS, LOGS, RECORDINGS, SNAPSHOTS, STATE, STATS, TRACES, TRACKS})
 """A run directory's own sub-folders (never a run directory themselves)."""
 RUN_ENTRIES = RUN_FILES | RUN_FOLDERS
 """What a run writes into its directory (besides the services' ``.<name>.*.tmp`` files)."""
