@@ -49,6 +49,7 @@ import rerun as rr
 from protocol.actions import N_ACTIONS
 from protocol.deviation import normalised_deviation
 from services.evaluator import blueprint as bp
+from services.evaluator.settings import viewer_listening
 
 log = logging.getLogger(__name__)
 
@@ -114,7 +115,7 @@ class _Series:
         if self.with_episode:
             self.episodes.append(episode)
 
-    def send(self, stream: rr.RecordingStream) -> None:
+    def send(self, streams: Sequence[rr.RecordingStream]) -> None:
         if not self.steps:
             return
         indexes = [rr.TimeColumn(self.timeline, sequence=np.asarray(self.steps, np.int64))]
@@ -125,7 +126,9 @@ class _Series:
         if self.with_episode:
             episodes = np.asarray(self.episodes, np.int64)
             indexes.append(rr.TimeColumn(bp.EPISODE_TIMELINE, sequence=episodes))
-        stream.send_columns(self.entity, indexes=indexes, columns=self.make_columns(self.values))
+        columns = list(self.make_columns(self.values))
+        for stream in streams:
+            stream.send_columns(self.entity, indexes=indexes, columns=columns)
         self.steps.clear()
         self.sim_times.clear()
         self.episodes.clear()
@@ -240,14 +243,26 @@ class RunRecorder:
         # Only our two timelines: the wall-clock `log_time` would make row-wise and columnar
         # entities differ and adds nothing a run's own timelines do not say.
         self._stream.set_log_time_enabled(False)
-        sinks: list[Any] = [rr.FileSink(self.path)]
-        if live_url is not None:
-            sinks.append(rr.GrpcSink(live_url))
-        # The layout is known before any data, so it is sent once (with each sink's first bytes).
-        self._stream.set_sinks(*sinks, default_blueprint=bp.default_blueprint(tabs, curve=curve))
-        self._stream.send_recording_name(f"{run_id} ({self.path.stem})")
+        # The layout is known before any data, so it is sent once, with the file's first bytes.
+        blueprint = bp.default_blueprint(tabs, curve=curve)
+        self._stream.save(self.path, default_blueprint=blueprint)
+        self._streams = [self._stream]
+        # A live viewer gets a stream of its own, never flushed: a flush waits for every sink,
+        # and a viewer closed (or never started) would hold each one up by seconds.
+        self._live: rr.RecordingStream | None = None
+        if live_url is not None and not viewer_listening(live_url):
+            # Attaching a gRPC sink to a URL nobody serves blocks for seconds, then every later
+            # call logs an error: the run goes on with the file only.
+            log.warning("no Rerun viewer at %s: recording to %s only", live_url, self.path)
+        elif live_url is not None:
+            self._live = rr.RecordingStream(application_id, recording_id=run_id)
+            self._live.set_log_time_enabled(False)
+            self._live.connect_grpc(live_url, default_blueprint=blueprint)
+            self._streams.append(self._live)
+        for stream in self._streams:
+            stream.send_recording_name(f"{run_id} ({self.path.stem})")
         self._log_static_styles()
-        self._stream.log(
+        self._log(
             bp.ACTIONS_LEGEND,
             rr.TextDocument(bp.actions_legend(), media_type=rr.MediaType.MARKDOWN),
             static=True,
@@ -371,10 +386,11 @@ class RunRecorder:
         """
         with self._lock:
             self._check_open()
-            self._stream.reset_time()
-            self._stream.set_time(bp.STEP_TIMELINE, sequence=step)
-            self._stream.log(bp.TRAIN_SUBTASK, rr.TextLog(f"sub-task {index}: {label}"))
-            self._stream.reset_time()
+            for stream in self._streams:
+                stream.reset_time()
+                stream.set_time(bp.STEP_TIMELINE, sequence=step)
+                stream.log(bp.TRAIN_SUBTASK, rr.TextLog(f"sub-task {index}: {label}"))
+                stream.reset_time()
             self._get_series(bp.TRAIN_SUBTASK_INDEX, _scalar_columns, with_sim_time=False).append(
                 step, index
             )
@@ -494,7 +510,7 @@ class RunRecorder:
         with self._lock:
             self._check_open()
             self._eval_state(name, None)
-            self._stream.log(
+            self._log(
                 bp.eval_path(name, "action_histogram"),
                 rr.BarChart(counts.astype(np.int64), abscissa=np.arange(1, N_ACTIONS + 1)),
                 static=True,
@@ -515,6 +531,8 @@ class RunRecorder:
             self._flush_locked()
             # Replacing the file sink by the buffered one finalizes it (footer written).
             self._stream.disconnect()
+            if self._live is not None:
+                self._live.disconnect()
             self._closed = True
         atexit.unregister(self._close_at_exit)
 
@@ -531,6 +549,10 @@ class RunRecorder:
 
     # ------------------------------------------------------------------------------- internals
 
+    def _log(self, entity: str, data: Any, *, static: bool = False) -> None:
+        for stream in self._streams:
+            stream.log(entity, data, static=static)
+
     def _check_open(self) -> None:
         if self._closed:
             raise RuntimeError(f"recorder for {self.path} is closed")
@@ -545,7 +567,7 @@ class RunRecorder:
 
     def _flush_locked(self) -> None:
         for series in self._series.values():
-            series.send(self._stream)
+            series.send(self._streams)
         try:
             self._stream.flush(timeout_sec=self.flush_timeout)
         except Exception as err:  # a slow disk must not stop the run; the rows stay queued
@@ -580,7 +602,7 @@ class RunRecorder:
         entity = bp.curve_path(root, version)
         if entity not in self._series:
             label = "deviation" if root == bp.CURVE_DEVIATION else "reward"
-            self._stream.log(entity, rr.SeriesLines(names=f"{label} v{version}"), static=True)
+            self._log(entity, rr.SeriesLines(names=f"{label} v{version}"), static=True)
         return self._get_series(
             entity, _scalar_columns, with_sim_time=False, timeline=bp.EVAL_STEP_TIMELINE
         )
@@ -604,7 +626,7 @@ class RunRecorder:
 
     def _log_strip(self, entity: str, xy: np.ndarray) -> None:
         strip = np.column_stack([xy[:, 0], -xy[:, 1]]).astype(np.float32)
-        self._stream.log(
+        self._log(
             entity,
             rr.LineStrips2D([strip], radii=_LINE_RADIUS_M, colors=[_TRACK_COLOUR], draw_order=0.0),
             static=True,
@@ -618,7 +640,7 @@ class RunRecorder:
             color_model="RGB" if image.ndim == 3 else "L",
             channel_datatype="U8",
         )
-        self._stream.log(entity, rr.Image.from_fields(format=fmt), static=True)
+        self._log(entity, rr.Image.from_fields(format=fmt), static=True)
 
     def _log_static_styles(self) -> None:
         styles: list[tuple[str, Any]] = [
@@ -634,7 +656,7 @@ class RunRecorder:
             (bp.CURVE_REWARD_PER_STEP, rr.SeriesPoints(names="reward per step", marker_sizes=4.0)),
         ]
         for entity, style in styles:
-            self._stream.log(entity, style, static=True)
+            self._log(entity, style, static=True)
 
     def _log_eval_styles(self, name: str) -> None:
         styles: list[tuple[str, Any]] = [
@@ -655,4 +677,4 @@ class RunRecorder:
             ),
         ]
         for entity, style in styles:
-            self._stream.log(entity, style, static=True)
+            self._log(entity, style, static=True)

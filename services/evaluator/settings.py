@@ -141,3 +141,18 @@ def check_viewer_url(url: str, flag: str = "--rerun-connect") -> str:
             flag, f"a Rerun viewer URL like rerun+http://127.0.0.1:9876/proxy, got {url!r}"
         )
     return url
+
+
+def viewer_listening(url: str, timeout_s: float = 1.0) -> bool:
+    """Whether something accepts TCP connections at a viewer URL's host and port (a gRPC sink
+    attached to a URL nobody serves blocks for seconds)."""
+    import socket
+    from urllib.parse import urlsplit
+
+    parts = urlsplit("http://" + url.split("://", 1)[-1])
+    try:
+        address = (parts.hostname or "127.0.0.1", parts.port or 9876)
+        with socket.create_connection(address, timeout_s):
+            return True
+    except (OSError, ValueError):
+        return False

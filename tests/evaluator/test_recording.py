@@ -266,4 +266,7 @@ def test_view_spawns_the_viewer_on_every_recording(tmp_path: Path) -> None:
     fake.write_text(f'#!/bin/sh\nprintf "%s\\n" "$@" > {argv_file}\nexit 3\n')
     fake.chmod(0o755)
     assert view.main([str(tmp_path), "--rerun", str(fake)]) == 3
-    assert argv_file.read_text().split() == [str(p) for p in files]
+    # Loopback unless told otherwise.
+    assert argv_file.read_text().split() == ["--bind", "127.0.0.1", *map(str, files)]
+    assert view.main([str(tmp_path), "--web", "--bind", "0.0.0.0", "--rerun", str(fake)]) == 3
+    assert argv_file.read_text().split() == ["--bind", "0.0.0.0", "--web-viewer", *map(str, files)]

@@ -65,6 +65,7 @@ from services.common.runtime import STOP_SIGNALS, ignore_stop_signals, interrupt
 from services.common.statefile import StateFileError
 from services.learner.agents import deep_algorithms
 from trackshift.experiment import Experiment, resolve_experiment
+from trackshift.run.live import add_viewer_options, viewer_args, with_viewer
 from trackshift.run.monitor import Monitor, Progress
 from trackshift.run.rundir import (
     CONFIG,
@@ -168,6 +169,7 @@ def build_parser() -> argparse.ArgumentParser:
         "results, faster, no distribution)",
     )
     p.add_argument("--quiet", action="store_true", help="no progress lines")
+    add_viewer_options(p)
     return p
 
 
@@ -320,6 +322,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if isinstance(plan, int):
         return plan
     try:
+        plan.exp = with_viewer(args, plan.exp)
         if args.transport == "inproc":
             return in_process(args, plan.exp, plan.run_dir)
         return supervise(args, plan.exp, plan.run_dir, plan.stall_s)
@@ -352,6 +355,7 @@ def supervise(args: argparse.Namespace, exp: Experiment, run_dir: Path, stall_s:
     config_path = write_config(run_dir, exp)
     names = service_names(exp.sim.sim_processes)
     cmds, monitor_eps = service_commands(config_path, run_dir, args.listen, exp.sim.sim_processes)
+    cmds["evaluator"] += viewer_args(exp)
     services = [Child(n, cmds[n], log_path(run_dir, n)) for n in names]
     # Several training envs keep no checkpoints: a restarted service could not catch up.
     restarts = args.restarts if exp.sim.train_envs == 1 else 0

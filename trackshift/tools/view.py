@@ -3,7 +3,8 @@
 A run keeps its recordings in ``RUN_DIR/recordings/*.rrd``. This command finds them and spawns the
 ``rerun`` viewer that ships in the rerun-sdk wheel on all of them at once (files of one run share a
 recording id, so the viewer shows them as one recording). ``--print`` only lists them;
-``--repair`` first rewrites files a killed process left without an RRD footer.
+``--repair`` first rewrites files a killed process left without an RRD footer. The viewer's
+servers listen on 127.0.0.1 unless ``--bind`` says otherwise.
 """
 
 from __future__ import annotations
@@ -61,6 +62,13 @@ def _parser() -> argparse.ArgumentParser:
         "--web", action="store_true", help="serve the web viewer instead of the native one"
     )
     parser.add_argument(
+        "--bind",
+        default="127.0.0.1",
+        metavar="ADDRESS",
+        help="the address the viewer's servers (the web viewer's HTTP and gRPC) listen on "
+        "(default 127.0.0.1: this machine only; 0.0.0.0 opens them to the network)",
+    )
+    parser.add_argument(
         "--rerun",
         type=Path,
         default=None,
@@ -101,7 +109,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except FileNotFoundError as err:
         print(f"trackshift view: {err}", file=sys.stderr)
         return 1
-    cmd = [str(exe), *(["--web-viewer"] if args.web else []), *map(str, files)]
+    cmd = [str(exe), "--bind", args.bind, *(["--web-viewer"] if args.web else []), *map(str, files)]
     if not args.web and sys.platform.startswith("linux"):
         if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
             print(
