@@ -245,25 +245,39 @@ def _eval_container(name: str, label: str) -> rrb.Container:
     )
 
 
-def _policy_tab(tab: PolicyTab) -> rrb.Container:
+def _policy_tab(tab: PolicyTab, active: int = 0) -> rrb.Container:
     if len(tab.views) == 1:
         view = tab.views[0]
         return _eval_container(view.name, f"{tab.label}, {view.label}")
-    return rrb.Tabs(*(_eval_container(v.name, v.label) for v in tab.views), name=tab.label)
+    views = (_eval_container(v.name, v.label) for v in tab.views)
+    return rrb.Tabs(*views, name=tab.label, active_tab=active)
 
 
-def default_blueprint(tabs: Sequence[PolicyTab], *, curve: bool = True) -> rrb.Blueprint:
+def default_blueprint(
+    tabs: Sequence[PolicyTab],
+    *,
+    curve: bool = True,
+    open_on: tuple[int, int] | None = None,
+) -> rrb.Blueprint:
     """The layout the viewer opens on: training, the learning curve, one tab per frozen policy.
+    The time cursor follows the latest data: a finished run's file opens at its end, with
+    every trajectory whole.
 
     :param tabs: the evaluation tabs in schedule order (`schedule_tabs`); none: one tab showing
         every evaluation at once (a run whose schedule is not known in advance).
     :param curve: include the learning-curve tab.
+    :param open_on: open on this (policy tab, setting) of ``tabs`` and the ``eval_step``
+        timeline instead of the training tab and ``step``.
     """
     parts: list[rrb.Container] = [_training_tab()]
     if curve:
         parts.append(_curve_tab())
+    first_eval = len(parts)
     if tabs:
-        parts += [_policy_tab(t) for t in tabs]
+        parts += [
+            _policy_tab(t, open_on[1] if open_on and open_on[0] == i else 0)
+            for i, t in enumerate(tabs)
+        ]
     else:
         parts.append(
             rrb.Vertical(
@@ -272,8 +286,10 @@ def default_blueprint(tabs: Sequence[PolicyTab], *, curve: bool = True) -> rrb.B
                 name="evaluations",
             )
         )
+    active = 0 if open_on is None else first_eval + open_on[0]
+    timeline = STEP_TIMELINE if open_on is None else EVAL_STEP_TIMELINE
     return rrb.Blueprint(
-        rrb.Tabs(*parts, active_tab=0),
-        rrb.TimePanel(timeline=STEP_TIMELINE),
+        rrb.Tabs(*parts, active_tab=active),
+        rrb.TimePanel(timeline=timeline, play_state="following"),
         collapse_panels=False,
     )

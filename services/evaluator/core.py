@@ -533,12 +533,12 @@ class EvaluatorCore:
         return RunRecorder(
             folder / f"evaluator-{n}.rrd",
             self.keys.run_id,
-            tabs=self._recording_tabs(),
+            tabs=self.recording_tabs(),
             curve=self.settings.curve_steps > 0,
             live_url=self.settings.rerun_connect,
         )
 
-    def _recording_tabs(self) -> list[PolicyTab]:
+    def recording_tabs(self) -> list[PolicyTab]:
         """The recording's evaluation tabs, from the schedule the run will follow (none when it
         is not known in advance)."""
         facts = self.settings.schedule
