@@ -79,7 +79,7 @@ def spawn_viewer(port: int = SPAWN_PORT) -> str | None:
         return url
     try:
         exe = rerun_executable()
-        subprocess.Popen(
+        viewer = subprocess.Popen(
             [str(exe), "--bind", "127.0.0.1", "--port", str(port)],
             stdin=subprocess.DEVNULL,
             stdout=subprocess.DEVNULL,
@@ -91,10 +91,13 @@ def spawn_viewer(port: int = SPAWN_PORT) -> str | None:
               "the file only", file=sys.stderr)  # fmt: skip
         return None
     deadline = time.monotonic() + SPAWN_WAIT_S
-    while time.monotonic() < deadline:
+    while time.monotonic() < deadline and viewer.poll() is None:
         if viewer_listening(url, 0.5):
             return url
         time.sleep(0.2)
-    print(f"trackshift up: --rerun-spawn: the viewer did not listen on port {port} within "
-          f"{SPAWN_WAIT_S:g} s; recording to the file only", file=sys.stderr)  # fmt: skip
+    why = f"did not listen on port {port} within {SPAWN_WAIT_S:g} s" if viewer.poll() is None else (
+        f"exited with status {viewer.returncode} (no display? `trackshift view --web` serves "
+        "the file once the run is done)")  # fmt: skip
+    print(f"trackshift up: --rerun-spawn: the viewer {why}; recording to the file only",
+          file=sys.stderr)  # fmt: skip
     return None
