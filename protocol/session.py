@@ -243,27 +243,37 @@ def zenoh_config(
     return config
 
 
-def add_zenoh_args(parser: argparse.ArgumentParser) -> None:
-    """Add ``--connect``, ``--listen`` (both repeatable), ``--zenoh-config`` and ``--mode``.
+def add_zenoh_args(
+    parser: argparse.ArgumentParser,
+    list_action: str | type[argparse.Action] = "append",
+    **list_kwargs: Any,
+) -> None:
+    """Add ``--connect``, ``--listen`` (both lists), ``--zenoh-config`` and ``--mode``.
 
     Turn the parsed namespace into a config with `config_from_args`.
 
     :param parser: the service's argument parser.
+    :param list_action: the argparse action of the two lists (default: repeatable); the
+        ``trackshift`` commands pass theirs, which also splits commas.
+    :param list_kwargs: more keywords for that action.
     """
+    how = "repeatable" if list_action == "append" else "comma-separated; repeatable"
     group = parser.add_argument_group("zenoh")
     group.add_argument(
         "--connect",
-        action="append",
+        action=list_action,
         default=[],
         metavar="ENDPOINT",
-        help="Zenoh endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)",
+        help=f"Zenoh endpoints to connect to, e.g. tcp/127.0.0.1:7447 ({how})",
+        **list_kwargs,
     )
     group.add_argument(
         "--listen",
-        action="append",
+        action=list_action,
         default=[],
         metavar="ENDPOINT",
-        help="Zenoh endpoint to listen on, e.g. tcp/127.0.0.1:7447 (repeatable; default: none)",
+        help=f"Zenoh endpoints to listen on, e.g. tcp/127.0.0.1:7447 ({how}; default: none)",
+        **list_kwargs,
     )
     group.add_argument(
         "--zenoh-config",

@@ -297,7 +297,7 @@ def run_up(tmp_path: Path, capsys: pytest.CaptureFixture[str], *args: str) -> tu
     from trackshift.run.up import main
 
     run_dir = tmp_path / "run"
-    code = main(["--run-dir", str(run_dir), "--quiet", *args])
+    code = main(["--out", str(run_dir), "--quiet", *args])
     err = capsys.readouterr().err
     assert code == 2, err
     assert not run_dir.exists()  # nothing started: no config.json, no logs/
@@ -373,7 +373,7 @@ def test_up_refuses_a_self_crossing_track(
 def test_up_as_a_process_refuses_at_once(tmp_path: Path) -> None:
     run_dir = tmp_path / "run"
     proc = subprocess.run(
-        [sys.executable, "-m", "trackshift", "up", "--run-dir", str(run_dir), "--seed", "-1"],
+        [sys.executable, "-m", "trackshift", "up", "--out", str(run_dir), "--seed", "-1"],
         cwd=ROOT,
         capture_output=True,
         text=True,
@@ -429,9 +429,11 @@ def test_router_refuses_a_bad_endpoint(capsys: pytest.CaptureFixture[str]) -> No
     [
         (["--train-steps", "100000000000000000000"], f"train-steps: an integer in 1..{MAX_STEPS}"),
         (["--eval-steps", "0"], f"eval-steps: an integer in 1..{MAX_STEPS}"),
-        (["--seeds", "1000000"], "seeds: an integer in 1..1000"),
-        (["--seed-base", "-1"], "seed-base: the seeds"),
-        (["--seed-base", str(MAX_SEED)], "seed-base: the seeds"),
+        (["--num-seeds", "1000000"], "num-seeds: an integer in 1..1000"),
+        (["--num-seeds", "2", "--seed-base", "-1"], "seed-base: the seeds"),
+        (["--num-seeds", "2", "--seed-base", str(MAX_SEED)], "seed-base: the seeds"),
+        (["--seeds", "1,1"], "seeds: need distinct seeds, got [1, 1]"),
+        (["--seeds", f"1,{MAX_SEED + 1}"], f"seeds: each an integer in 0..{MAX_SEED}"),
         (["--jobs", "100000"], "jobs: an integer in 1..256"),
     ],
 )
@@ -441,7 +443,9 @@ def test_sweep_refuses_bad_options(
     from trackshift.run.sweep import main
 
     out = tmp_path / "out"
-    argv = ["--presets", "qtable", "--seeds", "2", "--out", str(out), "--no-report"]
+    argv = ["--presets", "qtable", "--out", str(out), "--no-report"]
+    if not any(a.endswith("seeds") for a in args):
+        argv += ["--seeds", "1,2"]
     assert main([*argv, *args]) == 2
     assert one_line(capsys.readouterr().err).startswith(f"trackshift sweep: {expected}")
     assert not out.exists()

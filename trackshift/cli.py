@@ -32,14 +32,34 @@ COMMANDS: dict[str, tuple[str, str, str]] = {
     "view": ("trackshift.tools.view", "main", "open a run's Rerun recordings in the viewer"),
     "router": ("trackshift.tools.router", "main", "run a Zenoh router for multi-host deployments"),
     "bench": ("trackshift.tools.bench", "main", "benchmarks: simulator, Zenoh, end to end"),
+    "health": (
+        "trackshift.tools.health",
+        "main",
+        "exit 0 when a service's liveliness token is up (container healthchecks)",
+    ),
 }
+
+
+def version() -> str:
+    """The installed distribution's version (``pyproject.toml``'s, once installed)."""
+    from importlib import metadata
+
+    try:
+        return metadata.version("trackshift")
+    except metadata.PackageNotFoundError:
+        return "unknown (not installed)"
 
 
 def _usage() -> str:
     width = max(len(name) for name in COMMANDS)
-    lines = ["usage: trackshift COMMAND [options]", "", "commands:"]
+    lines = ["usage: trackshift [--version] COMMAND [options]", "", "commands:"]
     lines += [f"  {name:<{width}}  {help_}" for name, (_, _, help_) in COMMANDS.items()]
-    lines += ["", "`trackshift COMMAND --help` shows a command's options."]
+    lines += [
+        "",
+        "`trackshift COMMAND --help` shows a command's options. Every command takes "
+        "--log-level;",
+        "list options take comma-separated values (--presets qtable,dqn-er).",
+    ]
     return "\n".join(lines)
 
 
@@ -47,6 +67,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = list(sys.argv[1:] if argv is None else argv)
     if not args or args[0] in ("-h", "--help", "help"):
         print(_usage())
+        return 0
+    if args[0] in ("-V", "--version"):
+        print(f"trackshift {version()}")
         return 0
     name, rest = args[0], args[1:]
     if name not in COMMANDS:

@@ -15,8 +15,9 @@ with the field named.
 from __future__ import annotations
 
 import json
+import re
 import tomllib
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -161,6 +162,41 @@ def merge(base: Mapping[str, Any], override: Mapping[str, Any]) -> dict[str, Any
         else:
             out[key] = value
     return out
+
+
+_SET_PATH = re.compile(r"[A-Za-z0-9_-]+(\.[A-Za-z0-9_-]+)+")
+
+
+def set_overrides(items: Sequence[str]) -> dict[str, Any]:
+    """The document that ``--set SECTION.KEY=VALUE`` options describe, merged in order (a later
+    one wins). VALUE is read as a TOML value (``0.01``, ``true``, ``"a b"``, ``[1, 2]``); one
+    that is not TOML is taken as a string, so ``--set experiment.schedule=appearance`` needs no
+    quotes. Only the shape is checked here: the document goes through the same resolver as the
+    file, which names an unknown section or key.
+
+    :raises ConfigError: an item without ``=`` or whose path is not ``SECTION.KEY``.
+    """
+    out: dict[str, Any] = {}
+    for item in items:
+        path, eq, text = item.partition("=")
+        path, text = path.strip(), text.strip()
+        if not eq or _SET_PATH.fullmatch(path) is None:
+            raise ConfigError(f"--set {item!r}: SECTION.KEY=VALUE needed, e.g. learner.lr=0.01")
+        if "\n" in text or "\r" in text:
+            raise ConfigError(f"--set {path}: the value must be on one line")
+        try:
+            value = tomllib.loads(f"v = {text}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = text
+        table = out
+        *parents, last = path.split(".")
+        for part in parents:
+            child = table.setdefault(part, {})
+            if not isinstance(child, dict):
+                raise ConfigError(f"--set {path}: {part} is set to a value above")
+            table = child
+        table[last] = value
+    return check_document(out, "--set")
 
 
 CHECKPOINT_EVERY = 5000

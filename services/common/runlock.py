@@ -44,7 +44,7 @@ class RunDirInUse(Exception):
         who = f"{'another' if same else 'a'} trackshift {owner}"
         held = f" (pid {pid})" if pid is not None else ""
         super().__init__(
-            f"{run_dir} is in use by {who}{held}; wait for it or choose another --run-dir"
+            f"{run_dir} is in use by {who}{held}; wait for it or choose another run directory"
         )
         self.pid = pid
 

@@ -19,6 +19,7 @@ from services.common.config_file import (
     merge,
 )
 from services.common.files import atomic_write_json
+from services.common.options import ListAction, add_log_level
 from services.common.runlock import RunDirInUse, RunLock
 
 if TYPE_CHECKING:
@@ -40,8 +41,8 @@ def service_parser(name: str, description: str) -> argparse.ArgumentParser:
         "--run-dir", default=None, help="run directory (logs, checkpoints, results)"
     )
     parser.add_argument("--run-id", default=None, help="run id; overrides the config's")
-    parser.add_argument("--log-level", default="INFO", help="logging level (default INFO)")
-    add_zenoh_args(parser)
+    add_log_level(parser)
+    add_zenoh_args(parser, ListAction)
     return parser
 
 

@@ -10,6 +10,8 @@ from collections.abc import Sequence
 import cv2
 import numpy as np
 
+from services.common.options import add_log_level
+from services.common.runtime import setup_logging
 from services.simulator.floor import floor_for
 from services.simulator.scenes import SCENES, get_scene
 from services.simulator.tracks import TRACK_PATH_ENV, TrackError, known_tracks, load_track
@@ -28,7 +30,9 @@ def tracks_main(argv: Sequence[str] | None = None) -> int:
     )
     parser.add_argument("--track-dir", action="append", default=[], help="extra track directory")
     parser.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    add_log_level(parser)
     args = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
+    setup_logging("tracks", args.log_level)
     rows = []
     for name in known_tracks(args.track_dir):
         try:
@@ -71,7 +75,9 @@ def preview_main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--scene", default="default", choices=list(SCENES))
     parser.add_argument("--track-dir", action="append", default=[], help="extra track directory")
     parser.add_argument("--width", type=int, default=1200, help="overview width in pixels")
+    add_log_level(parser)
     args = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
+    setup_logging("preview", args.log_level)
     if not args.out.lower().endswith(".png"):
         print("trackshift preview: --out must name a .png file", file=sys.stderr)
         return 2

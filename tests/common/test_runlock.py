@@ -25,7 +25,7 @@ def test_a_second_holder_is_refused_naming_the_first(tmp_path: Path) -> None:
             RunLock(run_dir, "up").acquire()
         assert str(refused.value) == (
             f"{run_dir} is in use by another trackshift up (pid {os.getpid()}); wait for it or "
-            "choose another --run-dir"
+            "choose another run directory"
         )
         # other owners have locks of their own
         with RunLock(run_dir, "learner"), RunLock(run_dir, "simulator-1"):
@@ -88,7 +88,7 @@ def test_a_second_service_on_a_run_dir_is_refused_until_the_first_dies(tmp_path:
         assert second.wait(60) == 2
         assert second_log.read_text().strip().splitlines()[-1] == (
             f"trackshift learner: {run_dir} is in use by another trackshift learner "
-            f"(pid {first.pid}); wait for it or choose another --run-dir"
+            f"(pid {first.pid}); wait for it or choose another run directory"
         )
         first.send_signal(signal.SIGKILL)
         first.wait(30)

@@ -145,7 +145,7 @@ def test_two_runs_on_one_router_do_not_see_each_other(tmp_path: Path) -> None:
         (tmp_path / "solo").mkdir()
         config = tmp_path / "solo" / "exp.toml"
         config.write_text(EXPERIMENT.format(run_id=RUN_A, seed=SEED_A))
-        solo = up_here("--config", str(config), "--run-dir", str(tmp_path / "solo" / "run"),
+        solo = up_here("--config", str(config), "--out", str(tmp_path / "solo" / "run"),
                        "--transport", "inproc", "--quiet")  # fmt: skip
         assert solo.returncode == 0, solo.stderr[-3000:]
 

@@ -139,7 +139,7 @@ def test_a_learner_killed_in_a_secured_run_resumes_to_the_uninterrupted_results(
     interrupted = json.loads((run_dir / "results.json").read_text())
 
     clean = subprocess.run(
-        [sys.executable, "-m", "trackshift", "up", "--config", str(experiment), "--run-dir",
+        [sys.executable, "-m", "trackshift", "up", "--config", str(experiment), "--out",
          str(tmp_path / "clean"), "--quiet"],
         cwd=REPO, capture_output=True, text=True, timeout=300,
     )  # fmt: skip

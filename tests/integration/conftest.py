@@ -60,7 +60,7 @@ def tiny_up(tmp_path: Path):
     def _run(*extra: str, name: str = "run", steps: int = 3000, evals: int = 500):
         run_dir = tmp_path / name
         proc = run_cli(  # in this process when ``extra`` asks for ``--transport inproc``
-            "up", "--train-steps", str(steps), "--eval-steps", str(evals), "--run-dir",
+            "up", "--train-steps", str(steps), "--eval-steps", str(evals), "--out",
             str(run_dir), "--quiet", *extra,
         )  # fmt: skip
         return proc, run_dir

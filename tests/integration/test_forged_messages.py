@@ -91,13 +91,13 @@ def _attack(session: zenoh.Session, keys: Keys, seen: Frame, earlier: Frame) -> 
 @pytest.mark.slow
 @pytest.mark.timeout(600)
 def test_forged_messages_change_nothing(tmp_path: Path) -> None:
-    clean = run_cli("up", *ARGS, "--run-dir", str(tmp_path / "clean"), "--quiet", timeout=240)
+    clean = run_cli("up", *ARGS, "--out", str(tmp_path / "clean"), "--quiet", timeout=240)
     assert clean.returncode == 0, clean.stderr[-3000:]
 
     run_dir = tmp_path / "hostile"
     listen = free_tcp_endpoint()
     up = subprocess.Popen(
-        [sys.executable, "-m", "trackshift", "up", *ARGS, "--run-dir", str(run_dir), "--quiet",
+        [sys.executable, "-m", "trackshift", "up", *ARGS, "--out", str(run_dir), "--quiet",
          "--listen", listen],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip

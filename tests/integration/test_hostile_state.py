@@ -243,7 +243,7 @@ def test_up_on_a_run_directory_with_a_crafted_checkpoint_stops_with_exit_2(tmp_p
     from trackshift.run.up import build_parser, experiment_document
 
     run_dir = tmp_path / "run"
-    argv = [*TINY, "--run-dir", str(run_dir), "--quiet"]
+    argv = [*TINY, "--out", str(run_dir), "--quiet"]
     exp = resolve_experiment(experiment_document(build_parser().parse_args(argv)))
     atomic_write_json(run_dir / "config.json", exp.document)  # a partial run of this experiment
     marker = tmp_path / "marker"
@@ -314,7 +314,7 @@ def test_up_refuses_an_old_pickled_simulator_checkpoint_before_starting_anything
     from trackshift.run.up import build_parser, experiment_document, main
 
     run_dir = tmp_path / "run"
-    argv = [*TINY, "--run-dir", str(run_dir), "--quiet"]
+    argv = [*TINY, "--out", str(run_dir), "--quiet"]
     exp = resolve_experiment(experiment_document(build_parser().parse_args(argv)))
     atomic_write_json(run_dir / "config.json", exp.document)
     marker = tmp_path / "marker"

@@ -35,7 +35,7 @@ subtasks = [
     run_dir = tmp_path / "run"
     # 60 evaluation steps: 20 on each entry of the mixed column.
     proc = run_cli("up", "--transport", "inproc", "--config", str(cfg), "--eval-steps", "60",
-                   "--run-dir", str(run_dir), "--quiet")  # fmt: skip
+                   "--out", str(run_dir), "--quiet")  # fmt: skip
     assert proc.returncode == 0, proc.stderr[-3000:]
     resolved = json.loads((run_dir / "config.json").read_text())
     assert resolved["experiment"]["schedule"]["subtasks"][1]["overrides"] == MIX

@@ -49,13 +49,13 @@ def test_sigkilled_services_resume_and_results_equal_a_clean_run(tmp_path, victi
     cfg = tmp_path / "exp.toml"
     cfg.write_text(CONFIG)
     # The reference in process: the same cores as over Zenoh (tests/integration/test_transports.py).
-    clean = run_cli("up", "--config", str(cfg), *ARGS, "--run-dir", str(tmp_path / "clean"),
+    clean = run_cli("up", "--config", str(cfg), *ARGS, "--out", str(tmp_path / "clean"),
                     "--quiet", "--transport", "inproc")  # fmt: skip
     assert clean.returncode == 0, clean.stderr[-3000:]
 
     run_dir = tmp_path / "faulty"
     up = subprocess.Popen(
-        [sys.executable, "-m", "trackshift", "up", "--config", str(cfg), *ARGS, "--run-dir",
+        [sys.executable, "-m", "trackshift", "up", "--config", str(cfg), *ARGS, "--out",
          str(run_dir), "--restarts", "10"],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip

@@ -69,14 +69,14 @@ def _read(path: Path) -> str:
 def test_interrupted_run_resumes_to_the_results_of_an_uninterrupted_one(tmp_path: Path) -> None:
     cfg = tmp_path / "exp.toml"
     cfg.write_text(CONFIG)
-    clean = run_cli("up", *_args(cfg, 5), "--run-dir", str(tmp_path / "clean"), "--quiet",
+    clean = run_cli("up", *_args(cfg, 5), "--out", str(tmp_path / "clean"), "--quiet",
                     *INPROC, timeout=400)  # fmt: skip
     assert clean.returncode == 0, clean.stderr[-3000:]
 
     # Stop `up` with SIGINT inside the second sub-task, once every service has checkpointed.
     run_dir = tmp_path / "stopped"
     up = subprocess.Popen(
-        [sys.executable, "-m", "trackshift", "up", *_args(cfg, 5), "--run-dir", str(run_dir),
+        [sys.executable, "-m", "trackshift", "up", *_args(cfg, 5), "--out", str(run_dir),
          "--quiet"],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
@@ -107,7 +107,7 @@ def test_interrupted_run_resumes_to_the_results_of_an_uninterrupted_one(tmp_path
     shutil.copytree(run_dir, partial_copy)
 
     # Another experiment in the same directory is refused, naming the difference; nothing runs.
-    other = run_cli("up", *_args(cfg, 6), "--run-dir", str(run_dir), "--quiet")
+    other = run_cli("up", *_args(cfg, 6), "--out", str(run_dir), "--quiet")
     assert other.returncode == 2, other.stderr[-3000:]
     assert "experiment.seed: 5 in the run directory, 6 now" in other.stderr
     assert "--fresh" in other.stderr
@@ -115,7 +115,7 @@ def test_interrupted_run_resumes_to_the_results_of_an_uninterrupted_one(tmp_path
     assert {p.name: p.read_bytes() for p in (run_dir / "logs").iterdir()} == logs_before
 
     # The same options again: resumed from the checkpoints, under the same run id.
-    resumed = run_cli("up", *_args(cfg, 5), "--run-dir", str(run_dir), "--quiet", *INPROC,
+    resumed = run_cli("up", *_args(cfg, 5), "--out", str(run_dir), "--quiet", *INPROC,
                       timeout=400)  # fmt: skip
     assert resumed.returncode == 0, resumed.stderr[-3000:]
     assert f"resuming run {run_id} in {run_dir}: training from step " in resumed.stderr
@@ -138,7 +138,7 @@ def test_interrupted_run_resumes_to_the_results_of_an_uninterrupted_one(tmp_path
     assert {read_contents(p).recording_id for p in rrds} == {run_id}
 
     # --fresh clears a partial run of another experiment and starts that one from scratch.
-    fresh = run_cli("up", *_args(cfg, 6, steps=300, evals=50), "--run-dir", str(partial_copy),
+    fresh = run_cli("up", *_args(cfg, 6, steps=300, evals=50), "--out", str(partial_copy),
                     "--fresh", "--quiet", *INPROC)  # fmt: skip
     assert fresh.returncode == 0, fresh.stderr[-3000:]
     assert "--fresh: cleared" in fresh.stderr and "resuming" not in fresh.stderr

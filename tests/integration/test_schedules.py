@@ -48,7 +48,7 @@ subtasks = [
     run_dir = tmp_path / "run"
     from tests.integration.conftest import run_cli
 
-    proc = run_cli("up", "--config", str(cfg), "--eval-steps", "50", "--run-dir", str(run_dir),
+    proc = run_cli("up", "--config", str(cfg), "--eval-steps", "50", "--out", str(run_dir),
                    "--quiet")  # fmt: skip
     assert proc.returncode == 0, proc.stderr[-3000:]
     resolved = json.loads((run_dir / "config.json").read_text())

@@ -86,7 +86,7 @@ def garbage_payloads(rng: np.random.Generator) -> list[bytes]:
 def test_malformed_payloads_at_every_key_leave_results_unchanged(tmp_path: Path) -> None:
     clean = run_cli(
         *("up", "--preset", "qtable", "--seed", "5", "--train-steps", "2000"),
-        *("--eval-steps", "300", "--run-dir", str(tmp_path / "clean"), "--quiet"),
+        *("--eval-steps", "300", "--out", str(tmp_path / "clean"), "--quiet"),
     )
     assert clean.returncode == 0, clean.stderr[-3000:]
 
@@ -95,7 +95,7 @@ def test_malformed_payloads_at_every_key_leave_results_unchanged(tmp_path: Path)
     up = subprocess.Popen(
         [sys.executable, "-m", "trackshift", "up", "--preset", "qtable", "--seed", "5",
          "--train-steps", "2000", "--eval-steps", "300", "--run-id", run_id,
-         "--run-dir", str(tmp_path / "hostile"), "--listen", ep, "--quiet"],
+         "--out", str(tmp_path / "hostile"), "--listen", ep, "--quiet"],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
     k = Keys(run_id)

@@ -116,7 +116,7 @@ def test_up_on_a_partial_run_with_several_envs_exits_2(tmp_path: Path) -> None:
     run_dir.mkdir()
     exp = resolve_experiment(SHARDED_DOC)
     (run_dir / "config.json").write_text(json.dumps(exp.document))
-    proc = run_cli("up", "--config", str(_config(tmp_path)), "--run-dir", str(run_dir),
+    proc = run_cli("up", "--config", str(_config(tmp_path)), "--out", str(run_dir),
                    "--quiet", timeout=100)  # fmt: skip
     assert proc.returncode == 2, proc.stderr
     assert "cannot be resumed (no checkpoints); rerun with --fresh" in proc.stderr

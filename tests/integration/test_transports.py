@@ -42,7 +42,7 @@ def _run(tmp_path: Path, name: str, case: str, *transport: str) -> dict[str, Any
     config.write_text(f'[experiment]\nrun_id = "same-{case}"\npreset = "{preset}"\nseed = 3\n'
                       f"train_steps = {steps}\neval_steps = {evals}\n{extra}")  # fmt: skip
     run_dir = tmp_path / name
-    proc = run_cli("up", "--config", str(config), "--run-dir", str(run_dir), "--quiet",
+    proc = run_cli("up", "--config", str(config), "--out", str(run_dir), "--quiet",
                    *transport, timeout=400)  # fmt: skip
     assert proc.returncode == 0, proc.stderr[-3000:]
     results = json.loads((run_dir / "results.json").read_text())
@@ -78,7 +78,7 @@ def test_in_process_results_equal_the_zenoh_lockstep_runs(tmp_path: Path, case: 
 def test_what_an_in_process_run_cannot_do_is_refused(
     tmp_path: Path, extra: list[str], message: str
 ) -> None:
-    proc = run_cli("up", "--transport", "inproc", "--train-steps", "50", "--run-dir",
+    proc = run_cli("up", "--transport", "inproc", "--train-steps", "50", "--out",
                    str(tmp_path / "run"), "--quiet", *extra, timeout=100)  # fmt: skip
     assert proc.returncode == 2, proc.stderr
     assert message in proc.stderr and "Traceback" not in proc.stderr

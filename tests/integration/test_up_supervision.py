@@ -52,7 +52,7 @@ ARGS = ("--preset", "qtable", "--seed", "2", "--train-steps", "3000", "--eval-st
 )  # fmt: skip
 def test_negative_counts_are_refused(tmp_path: Path, capsys, flags, message) -> None:
     run_dir = tmp_path / "run"
-    assert up.main(["--run-dir", str(run_dir), *flags]) == 2
+    assert up.main(["--out", str(run_dir), *flags]) == 2
     assert capsys.readouterr().err.splitlines() == [message]
     assert not run_dir.exists()
 
@@ -60,7 +60,7 @@ def test_negative_counts_are_refused(tmp_path: Path, capsys, flags, message) -> 
 def test_a_negative_stall_timeout_in_the_file_is_refused(tmp_path: Path, capsys) -> None:
     cfg = tmp_path / "exp.toml"
     cfg.write_text("[experiment]\nstall_timeout = -5\n")
-    assert up.main(["--config", str(cfg), "--run-dir", str(tmp_path / "run")]) == 2
+    assert up.main(["--config", str(cfg), "--out", str(tmp_path / "run")]) == 2
     assert capsys.readouterr().err.splitlines() == [
         "trackshift up: [experiment].stall_timeout: seconds >= 0 (0 disables the watchdog), got -5"
     ]
@@ -69,13 +69,13 @@ def test_a_negative_stall_timeout_in_the_file_is_refused(tmp_path: Path, capsys)
 def test_a_run_dir_in_use_by_another_up_is_refused(tmp_path: Path, capsys) -> None:
     run_dir = (tmp_path / "run").resolve()
     with RunLock(run_dir, "up"):
-        assert up.main(["--run-dir", str(run_dir), "--preset", "qtable"]) == 2
+        assert up.main(["--out", str(run_dir), "--preset", "qtable"]) == 2
         err = capsys.readouterr().err.splitlines()
         assert err == [
             f"trackshift up: {run_dir} is in use by another trackshift up (pid {os.getpid()}); "
-            "wait for it or choose another --run-dir"
+            "wait for it or choose another run directory"
         ]
-        assert up.main(["--run-dir", str(run_dir), "--fresh"]) == 2  # --fresh too: nothing cleared
+        assert up.main(["--out", str(run_dir), "--fresh"]) == 2  # --fresh too: nothing cleared
     assert sorted(p.name for p in run_dir.iterdir()) == [".up.lock"]
 
 
@@ -88,10 +88,10 @@ def test_a_run_dir_with_a_service_started_by_hand_is_refused(
     (run_dir / "logs").mkdir(parents=True)
     (run_dir / "logs" / f"{owner}.log").write_text("its log")
     with RunLock(run_dir, owner):
-        assert up.main(["--run-dir", str(run_dir), "--preset", "qtable", *fresh]) == 2
+        assert up.main(["--out", str(run_dir), "--preset", "qtable", *fresh]) == 2
     assert capsys.readouterr().err.splitlines()[-1] == (
         f"trackshift up: {run_dir} is in use by a trackshift {owner} (pid {os.getpid()}); "
-        "wait for it or choose another --run-dir"
+        "wait for it or choose another run directory"
     )
     assert not (run_dir / "config.json").exists()  # nothing started, nothing written
     assert (run_dir / "logs" / f"{owner}.log").read_text() == "its log"  # nor cleared
@@ -103,7 +103,7 @@ def test_a_complete_run_is_shown_without_a_lock(tmp_path: Path, capsys) -> None:
     (run_dir / "results.json").write_text("{}")
     with RunLock(run_dir, "up"), pytest.MonkeyPatch.context() as mp:
         mp.setattr("services.evaluator.results.results_table", lambda _doc: "the table")
-        assert up.main(["--run-dir", str(run_dir)]) == 0  # read only: another `up` is no bar
+        assert up.main(["--out", str(run_dir)]) == 0  # read only: another `up` is no bar
     assert "the table" in capsys.readouterr().out
 
 
@@ -228,7 +228,7 @@ def start_up(tmp_path: Path, procs: list[subprocess.Popen[str]], *extra: str) ->
     run_dir = tmp_path / "run"
     procs.append(
         subprocess.Popen(
-            [sys.executable, "-m", "trackshift", "up", "--config", str(cfg), *ARGS, "--run-dir",
+            [sys.executable, "-m", "trackshift", "up", "--config", str(cfg), *ARGS, "--out",
              str(run_dir), "--quiet", *extra],
             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
             start_new_session=True,  # killpg in the fixture reaches its services too

@@ -133,7 +133,8 @@ def test_ctrl_c_stops_every_child_cleanly(tmp_path: Path) -> None:
 def test_bad_options_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["--presets", "nope", "--seeds", "1", "--out", str(tmp_path)]) == 2
     assert "presets: unknown ['nope']" in capsys.readouterr().err
-    assert main(["--presets", "qtable", "--seeds", "0", "--out", str(tmp_path)]) == 2
+    assert main(["--presets", "qtable", "--num-seeds", "0", "--out", str(tmp_path)]) == 2
+    assert "num-seeds: an integer in 1..1000, got 0" in capsys.readouterr().err
     assert main(["--presets", "qtable", "--seeds", "1", "--jobs", "0", "--out", str(tmp_path)]) == 2
     assert "jobs: an integer in 1..256, got 0" in capsys.readouterr().err
 
@@ -147,7 +148,7 @@ def test_real_sweep_two_presets_two_seeds_then_resume(tmp_path: Path) -> None:
     argv = [
         "--presets",
         "qtable,qtable-speedy",
-        "--seeds",
+        "--num-seeds",
         "2",
         "--jobs",
         "2",

@@ -17,6 +17,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from services.common.options import add_log_level, add_out
+from services.common.runtime import setup_logging
 from trackshift.report.runs import Run, Skipped, load_runs
 from trackshift.report.tables import Group, group_runs, interval_summary, markdown, write_csv
 
@@ -42,12 +44,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "paths", nargs="+", metavar="RUN_DIR", help="a run directory or a folder of them"
     )
-    p.add_argument(
-        "--out",
+    add_out(
+        p,
         help="report directory (default: <first path>/report for a folder of runs, "
         "<run dir>/report for one run)",
     )
     p.add_argument("--no-figures", action="store_true", help="tables only (faster)")
+    add_log_level(p)
     return p
 
 
@@ -80,6 +83,7 @@ def make_report(paths: Sequence[str | Path], out_dir: Path, figures: bool = True
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(None if argv is None else list(argv))
+    setup_logging("report", args.log_level)
     out = Path(args.out) if args.out else Path(args.paths[0]) / "report"
     report = make_report(args.paths, out, figures=not args.no_figures)
     for s in report.skipped:

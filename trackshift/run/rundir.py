@@ -104,17 +104,17 @@ def _is_run_entry(path: Path) -> bool:
     )
 
 
-def check_clearable(run_dir: Path, instead: str = "choose another --run-dir") -> None:
+def check_clearable(run_dir: Path, instead: str = "choose another --out") -> None:
     """``--fresh``'s check, made before anything is written there.
 
     :param instead: what the refusal suggests besides removing the directory by hand.
     :raises ConfigError: ``run_dir`` is not a directory, or holds something a run does not
-        write (a mistyped ``--run-dir`` must not cost anyone their files).
+        write (a mistyped ``--out`` must not cost anyone their files).
     """
     if not run_dir.exists():
         return
     if not run_dir.is_dir():
-        raise ConfigError(f"--run-dir: {run_dir} is not a directory")
+        raise ConfigError(f"--out: {run_dir} is not a directory")
     foreign = sorted(p.name for p in run_dir.iterdir() if not _is_run_entry(p))
     if foreign:
         raise ConfigError(
@@ -123,7 +123,7 @@ def check_clearable(run_dir: Path, instead: str = "choose another --run-dir") ->
         )
 
 
-def clear_run_dir(run_dir: Path, instead: str = "choose another --run-dir") -> bool:
+def clear_run_dir(run_dir: Path, instead: str = "choose another --out") -> bool:
     """``--fresh``: remove a run directory; False when there was none. Lock files stay (the
     caller holds its own; removing one a process is opening would let two hold "the" lock),
     and so does the directory when any is left. The caller holds ``up``'s lock and has seen
@@ -162,7 +162,7 @@ def resume_experiment(
     from trackshift.experiment import resolve_experiment
 
     config_path = run_dir / CONFIG
-    hint = "choose another --run-dir, or pass --fresh to clear it and start over"
+    hint = "choose another --out, or pass --fresh to clear it and start over"
     if not config_path.is_file():
         state = [name for name in RESUME_STATE if (run_dir / name).exists()]
         if state:

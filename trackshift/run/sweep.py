@@ -41,8 +41,9 @@ from typing import Any
 
 from services.common.config_file import MAX_SEED, MAX_STEPS, ConfigError
 from services.common.files import atomic_write_json
+from services.common.options import add_list, add_log_level, add_out, add_set
 from services.common.runlock import RunDirInUse, RunLock
-from services.common.runtime import STOP_SIGNALS, interrupt_once
+from services.common.runtime import STOP_SIGNALS, interrupt_once, setup_logging
 from trackshift.run.rundir import RESULTS, check_clearable, clear_run_dir, in_use
 from trackshift.run.supervisor import Child
 from trackshift.run.up import TRANSPORTS
@@ -51,7 +52,7 @@ SCHEMA = "trackshift.sweep/1"
 MAX_JOBS = 256
 """Largest ``--jobs`` (a typo guard: each run is three processes)."""
 MAX_SEEDS = 1000
-"""Largest ``--seeds`` (a typo guard: the grid is planned up front)."""
+"""Most seeds of ``--seeds`` or ``--num-seeds`` (a typo guard: the grid is planned up front)."""
 LOG_TAIL_LINES = 25
 STOP_GRACE_S = 30.0
 """How long an interrupted ``up`` may take to stop its three services before it is killed."""
@@ -79,6 +80,10 @@ class SweepConfig:
     """``--eval-steps`` for every run."""
     config: Path | None = None
     """``--config`` experiment file for every run (the options above override it)."""
+    sets: tuple[str, ...] = ()
+    """``--set SECTION.KEY=VALUE`` overrides for every run, in order."""
+    log_level: str = "INFO"
+    """``--log-level`` of every run (and its services)."""
     up_command: tuple[str, ...] = (sys.executable, "-m", "trackshift", "up")
     """The command that runs one experiment; tests and wrappers may replace it."""
     report: bool = True
@@ -118,6 +123,10 @@ class SweepConfig:
         args: list[str] = []
         if self.config is not None:
             args += ["--config", str(self.config)]
+        for item in self.sets:
+            args += ["--set", item]
+        if self.log_level != "INFO":
+            args += ["--log-level", self.log_level]
         if self.schedule is not None:
             args += ["--schedule", self.schedule]
         if self.train_steps is not None:
@@ -274,7 +283,7 @@ class Sweep:
             # experiment's, naming the differences in the log).
             s.resumed = s.run_dir.exists()
         argv = [*self.cfg.up_command, "--preset", s.preset, "--seed", str(s.seed)]
-        argv += ["--run-dir", str(s.run_dir), "--quiet", *self.cfg.overrides()]
+        argv += ["--out", str(s.run_dir), "--quiet", *self.cfg.overrides()]
         # SIGINT: `up` stops its services in order on it, like on a terminal's Ctrl-C.
         s.child = Child(f"{s.preset}-seed{s.seed}", argv, s.log, stop_signal=signal.SIGINT)
         s.child.start(header="$ " + shlex.join(argv) + "\n")
@@ -403,15 +412,29 @@ def build_parser() -> argparse.ArgumentParser:
         description="Run presets x seeds as parallel `trackshift up` runs into OUT/<preset>/"
         "seed<k>/, resuming where a previous sweep stopped, then report into OUT/report/.",
     )
-    p.add_argument("--presets", required=True, help="comma-separated presets, e.g. qtable,dqn-er")
-    p.add_argument("--seeds", type=int, required=True, metavar="N", help="seeds per preset")
-    p.add_argument("--seed-base", type=int, default=1, metavar="K", help="first seed (default 1)")
+    add_list(p, "--presets", required=True, help="learner presets, e.g. qtable,dqn-er")
+    seeds = p.add_mutually_exclusive_group(required=True)
+    add_list(seeds, "--seeds", item_type=int, metavar="S,S", help="the seeds, e.g. 1,2,3")
+    seeds.add_argument(
+        "--num-seeds",
+        type=int,
+        metavar="N",
+        help="N seeds: --seed-base .. --seed-base + N - 1 (instead of --seeds)",
+    )
+    p.add_argument(
+        "--seed-base",
+        type=int,
+        default=1,
+        metavar="K",
+        help="first seed of --num-seeds (default 1)",
+    )
     p.add_argument("--jobs", type=int, default=1, metavar="J", help="runs at once (default 1)")
-    p.add_argument("--out", required=True, metavar="DIR", help="sweep directory")
+    add_out(p, required=True, help="sweep directory")
     p.add_argument("--schedule", help="named schedule for every run")
     p.add_argument("--train-steps", type=int, metavar="N", help="training steps per sub-task")
     p.add_argument("--eval-steps", type=int, metavar="N", help="evaluation steps per policy")
     p.add_argument("--config", metavar="FILE", help="experiment file (TOML) for every run")
+    add_set(p)
     p.add_argument(
         "--up-command",
         metavar="CMD",
@@ -433,12 +456,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--no-report", action="store_true", help="do not write OUT/report/")
     p.add_argument("--quiet", action="store_true", help="only failures and the final summary")
+    add_log_level(p)
     return p
 
 
 def config_from_args(args: argparse.Namespace) -> SweepConfig:
     """The sweep an argument list describes (ValueError naming the option when it is wrong)."""
-    presets = tuple(p.strip() for p in args.presets.split(",") if p.strip())
+    presets = tuple(args.presets)
     if args.config is None and args.up_command is None:
         from services.learner.presets import PRESETS
 
@@ -447,23 +471,31 @@ def config_from_args(args: argparse.Namespace) -> SweepConfig:
             raise ValueError(f"presets: unknown {unknown}; known: {', '.join(PRESETS)}")
     if args.config is not None and not Path(args.config).is_file():
         raise ValueError(f"config: no such file {args.config}")
-    if not 1 <= args.seeds <= MAX_SEEDS:
-        raise ValueError(f"seeds: an integer in 1..{MAX_SEEDS}, got {args.seeds}")
-    if not 0 <= args.seed_base <= MAX_SEED - args.seeds + 1:
-        raise ValueError(
-            f"seed-base: the seeds seed-base .. seed-base + seeds - 1 must lie in 0..{MAX_SEED}, "
-            f"got seed-base {args.seed_base}"
-        )
+    if args.num_seeds is not None:
+        if not 1 <= args.num_seeds <= MAX_SEEDS:
+            raise ValueError(f"num-seeds: an integer in 1..{MAX_SEEDS}, got {args.num_seeds}")
+        if not 0 <= args.seed_base <= MAX_SEED - args.num_seeds + 1:
+            raise ValueError(
+                "seed-base: the seeds seed-base .. seed-base + num-seeds - 1 must lie in "
+                f"0..{MAX_SEED}, got seed-base {args.seed_base}"
+            )
+        seeds = tuple(range(args.seed_base, args.seed_base + args.num_seeds))
+    else:
+        if not 1 <= len(args.seeds) <= MAX_SEEDS:
+            raise ValueError(f"seeds: 1..{MAX_SEEDS} seeds, got {len(args.seeds)}")
+        seeds = tuple(args.seeds)
     up = tuple(shlex.split(args.up_command)) if args.up_command else SweepConfig.up_command
     cfg = SweepConfig(
         presets=presets,
-        seeds=tuple(range(args.seed_base, args.seed_base + args.seeds)),
+        seeds=seeds,
         out=Path(args.out).resolve(),
         jobs=args.jobs,
         schedule=args.schedule,
         train_steps=args.train_steps,
         eval_steps=args.eval_steps,
         config=Path(args.config).resolve() if args.config else None,
+        sets=tuple(args.sets),
+        log_level=args.log_level,
         up_command=up,
         report=not args.no_report,
         quiet=args.quiet,
@@ -478,10 +510,11 @@ def config_from_args(args: argparse.Namespace) -> SweepConfig:
 def _check_experiments(cfg: SweepConfig) -> None:
     """Resolve every preset's experiment as ``up`` will, so that a broken ``--config`` or option
     is refused before any run starts, not once per run."""
-    from services.common.config_file import check_document, load_document, merge
+    from services.common.config_file import check_document, load_document, merge, set_overrides
     from trackshift.experiment import resolve_experiment
 
     doc = load_document(cfg.config) if cfg.config is not None else check_document({})
+    doc = merge(doc, set_overrides(cfg.sets))
     given = {"schedule": cfg.schedule, "train_steps": cfg.train_steps,
              "eval_steps": cfg.eval_steps}  # fmt: skip
     overrides = {k: v for k, v in given.items() if v is not None}
@@ -492,6 +525,7 @@ def _check_experiments(cfg: SweepConfig) -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(None if argv is None else list(argv))
+    setup_logging("sweep", args.log_level)
     try:
         cfg = config_from_args(args)
     except ValueError as exc:

@@ -57,11 +57,18 @@ from services.common.config_file import (
     load_document,
     merge,
     section,
+    set_overrides,
     stall_timeout,
 )
 from services.common.files import atomic_write_json
+from services.common.options import add_list, add_log_level, add_out, add_set
 from services.common.runlock import RunDirInUse, RunLock
-from services.common.runtime import STOP_SIGNALS, ignore_stop_signals, interrupt_once
+from services.common.runtime import (
+    STOP_SIGNALS,
+    ignore_stop_signals,
+    interrupt_once,
+    setup_logging,
+)
 from services.common.statefile import StateFileError
 from services.learner.agents import deep_algorithms
 from trackshift.experiment import Experiment, resolve_experiment
@@ -127,15 +134,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--eval-steps", type=int, help="evaluation steps per frozen policy")
     p.add_argument("--seed", type=int, help="experiment seed")
     p.add_argument("--run-id", help="run id (default: <preset>-s<seed>-<random>)")
-    p.add_argument("--run-dir", help="run directory (default: runs/<run id>)")
+    add_out(p, help="run directory (default: runs/<run id>)", deprecated=["--run-dir"])
     p.add_argument("--realtime", action="store_true", default=None, help="tick at 5 Hz")
-    p.add_argument(
+    add_set(p)
+    add_list(
+        p,
         "--listen",
-        action="append",
-        default=[],
         metavar="ENDPOINT",
-        help="extra Zenoh endpoint the simulator listens on, so an outside program can attach "
-        "(e.g. tcp/127.0.0.1:7447); repeatable",
+        help="extra Zenoh endpoints the simulator listens on, so an outside program can attach "
+        "(e.g. tcp/127.0.0.1:7447); only the simulator's: the learner and evaluator stay on "
+        "up's own loopback ports",
     )
     p.add_argument(
         "--restarts",
@@ -168,12 +176,15 @@ def build_parser() -> argparse.ArgumentParser:
         "results, faster, no distribution)",
     )
     p.add_argument("--quiet", action="store_true", help="no progress lines")
+    add_log_level(p)
     return p
 
 
 def experiment_document(args: argparse.Namespace) -> dict[str, Any]:
     """The experiment document from ``--config`` and the command-line overrides."""
     doc = load_document(args.config) if args.config else check_document({})
+    # --set after the file, the named options after --set: the more specific wins.
+    doc = merge(doc, set_overrides(getattr(args, "sets", [])))
     # A flag's value is reported as the flag, not as the [experiment] key it sets.
     for flag, low, high in (("train_steps", 1, MAX_STEPS), ("eval_steps", 1, MAX_STEPS),
                             ("seed", 0, MAX_SEED)):  # fmt: skip
@@ -200,7 +211,11 @@ def experiment_document(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def service_commands(
-    config_path: Path, run_dir: Path, extra_listen: Sequence[str], sim_processes: int = 1
+    config_path: Path,
+    run_dir: Path,
+    extra_listen: Sequence[str],
+    sim_processes: int = 1,
+    log_level: str = "INFO",
 ) -> tuple[dict[str, list[str]], list[str]]:
     """Each service's command line (the same ``trackshift <service>`` a user runs by hand) and
     the endpoints `up`'s own monitor session connects to.
@@ -221,6 +236,8 @@ def service_commands(
         argv = [*base, command, "--config", str(config_path), "--run-dir", str(run_dir)]
         if shard:
             argv += ["--shard", str(shard)]
+        if log_level != "INFO":
+            argv += ["--log-level", log_level]
         argv += ["--listen", endpoints[name]]
         if shard == 0:
             for ep in extra_listen:
@@ -274,12 +291,12 @@ def prepare(args: argparse.Namespace) -> Plan | int:
         stall_s = (
             float(args.stall_timeout) if args.stall_timeout is not None else stall_timeout(doc)
         )
-        run_dir = Path(args.run_dir or Path("runs") / exp.run_id).resolve()
+        run_dir = Path(args.out or Path("runs") / exp.run_id).resolve()
         results_path = run_dir / RESULTS
         if args.fresh:
             check_clearable(run_dir)  # a foreign directory is refused before we write to it
         elif run_dir.exists() and not run_dir.is_dir():
-            raise ConfigError(f"--run-dir: {run_dir} is not a directory")
+            raise ConfigError(f"--out: {run_dir} is not a directory")
         elif results_path.exists():
             # Complete: only read (a finished run may well be read-only), so no lock either.
             print(f"trackshift up: the run in {run_dir} is already complete", file=sys.stderr)
@@ -291,7 +308,7 @@ def prepare(args: argparse.Namespace) -> Plan | int:
         try:
             lock.acquire()
         except OSError as exc:
-            raise ConfigError(f"--run-dir: cannot lock {lock.path}: {exc}") from exc
+            raise ConfigError(f"--out: cannot lock {lock.path}: {exc}") from exc
         # A service started by hand on this directory (any shard count): ours would be
         # refused one by one, and --fresh must not clear files it is writing.
         busy = in_use(run_dir)
@@ -316,6 +333,7 @@ def prepare(args: argparse.Namespace) -> Plan | int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(None if argv is None else list(argv))
+    setup_logging("up", args.log_level)
     plan = prepare(args)
     if isinstance(plan, int):
         return plan
@@ -351,7 +369,9 @@ def supervise(args: argparse.Namespace, exp: Experiment, run_dir: Path, stall_s:
     results_path = run_dir / RESULTS
     config_path = write_config(run_dir, exp)
     names = service_names(exp.sim.sim_processes)
-    cmds, monitor_eps = service_commands(config_path, run_dir, args.listen, exp.sim.sim_processes)
+    cmds, monitor_eps = service_commands(
+        config_path, run_dir, args.listen, exp.sim.sim_processes, args.log_level
+    )
     services = [Child(n, cmds[n], log_path(run_dir, n)) for n in names]
     # Several training envs keep no checkpoints: a restarted service could not catch up.
     restarts = args.restarts if exp.sim.train_envs == 1 else 0

@@ -26,6 +26,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from services.common.options import add_list, add_log_level, add_out
+from services.common.runtime import setup_logging
 from services.learner.presets import PRESETS as LEARNER_PRESETS
 
 BENCH_DIR = Path(__file__).resolve().parents[2] / "bench"
@@ -77,15 +79,16 @@ def build_parser() -> argparse.ArgumentParser:
         "in-process ratio, realtime clock, Stable-Baselines3, profiles.",
     )
     p.add_argument("--quick", action="store_true", help="tiny budgets: about a minute")
-    p.add_argument("--out", type=Path, help="write the JSON document here (else print it)")
-    p.add_argument(
+    add_out(p, type=Path, metavar="FILE", help="write the JSON document here (else print it)")
+    add_list(
+        p,
         "--presets",
-        nargs="+",
         choices=PRESETS,
-        help="presets of the end-to-end piece (default: all; --quick: qtable dqn-er)",
+        help="presets of the end-to-end piece (default: all; --quick: qtable,dqn-er)",
     )
     p.add_argument("--no-profile", action="store_true", help="skip the py-spy profiles")
     p.add_argument("--no-paper", action="store_true", help="skip the paper-protocol Q-table run")
+    add_log_level(p)
     return p
 
 
@@ -402,6 +405,7 @@ def run_all(b: Budgets, presets: Sequence[str]) -> dict[str, Any]:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    setup_logging("bench", args.log_level)
     if not BENCH_DIR.is_dir():
         print(
             f"trackshift bench: no bench/ directory at {BENCH_DIR} (a source checkout is needed)",

@@ -7,6 +7,8 @@ import sys
 from collections.abc import Sequence
 
 from services.common.config_file import ConfigError, check_document, load_document, merge
+from services.common.options import add_log_level
+from services.common.runtime import setup_logging
 from services.learner.agents import deep_algorithms
 from services.learner.describe import describe
 from services.learner.presets import PRESETS
@@ -22,7 +24,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--config", help="experiment file whose [learner] overrides apply")
     deep = deep_algorithms()
     p.add_argument("--algorithm", choices=deep, help="switch a deep preset's algorithm")
+    add_log_level(p)
     args = p.parse_args(None if argv is None else list(argv))
+    setup_logging("describe", args.log_level)
     try:
         doc = load_document(args.config) if args.config else check_document({})
         if args.preset:

@@ -23,7 +23,8 @@ from types import FrameType
 import zenoh
 
 from protocol.session import check_listen_free, zenoh_config
-from services.common.runtime import StopFlag
+from services.common.options import add_list, add_log_level
+from services.common.runtime import StopFlag, setup_logging
 
 log = logging.getLogger("trackshift.router")
 
@@ -108,12 +109,11 @@ def _parser() -> argparse.ArgumentParser:
         prog="trackshift router",
         description="Run a Zenoh router that services on other hosts or containers connect to.",
     )
-    parser.add_argument(
+    add_list(
+        parser,
         "--listen",
-        action="append",
-        default=[],
         metavar="EP",
-        help=f"endpoint to listen on, repeatable (default {DEFAULT_LISTEN[0]})",
+        help=f"endpoints to listen on (default {DEFAULT_LISTEN[0]})",
     )
     parser.add_argument(
         "--zenoh-config",
@@ -122,9 +122,7 @@ def _parser() -> argparse.ArgumentParser:
         metavar="FILE",
         help="Zenoh JSON5 config to start from, e.g. trackshift/zenoh/router-secure.json5",
     )
-    parser.add_argument(
-        "--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING", "ERROR"]
-    )
+    add_log_level(parser)
     return parser
 
 
@@ -136,11 +134,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         address another process holds, 1 when Zenoh cannot open the router otherwise.
     """
     args = _parser().parse_args(list(sys.argv[1:] if argv is None else argv))
-    logging.basicConfig(
-        level=args.log_level,
-        format="%(asctime)s %(name)s %(levelname)s %(message)s",
-        stream=sys.stderr,
-    )
+    setup_logging("router", args.log_level)
     settings = RouterSettings(listen=tuple(args.listen), config_file=args.zenoh_config)
     stop = StopFlag()
 

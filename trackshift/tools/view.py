@@ -15,6 +15,8 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from services.common.options import add_log_level
+from services.common.runtime import setup_logging
 from trackshift.run.rundir import RECORDINGS
 
 
@@ -66,6 +68,7 @@ def _parser() -> argparse.ArgumentParser:
         default=None,
         help="the rerun executable (default: the one in the rerun-sdk wheel)",
     )
+    add_log_level(parser)
     return parser
 
 
@@ -76,6 +79,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     :returns: 0 on success, 1 when no recording is found or the viewer fails, 2 on bad usage.
     """
     args = _parser().parse_args(list(sys.argv[1:] if argv is None else argv))
+    setup_logging("view", args.log_level)
     try:
         files = find_recordings(args.run_dir)
     except FileNotFoundError as err:
