@@ -56,9 +56,8 @@ def _usage() -> str:
     lines += [f"  {name:<{width}}  {help_}" for name, (_, _, help_) in COMMANDS.items()]
     lines += [
         "",
-        "`trackshift COMMAND --help` shows a command's options. Every command takes "
-        "--log-level;",
-        "list options take comma-separated values (--presets qtable,dqn-er).",
+        "`trackshift COMMAND --help` shows a command's options. Every command takes",
+        "--log-level; list options take comma-separated values (--presets qtable,dqn-er).",
     ]
     return "\n".join(lines)
 
