@@ -32,7 +32,7 @@ typecheck: $(STAMP)
 
 # A short default experiment: the three services as separate processes on loopback.
 up: $(STAMP)
-	$(BIN)/trackshift up --preset qtable --train-steps 3000 --eval-steps 500 --seed 1 --run-dir runs/make-up
+	$(BIN)/trackshift up --preset qtable --train-steps 3000 --eval-steps 500 --seed 1 --out runs/make-up
 
 # The benchmark suite's one-minute pass (figures printed, not asserted); `trackshift bench` for
 # the full run recorded in docs/PERFORMANCE.md. Stable-Baselines3 is a benchmark-only extra.
