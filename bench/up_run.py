@@ -112,7 +112,7 @@ def run_up(
     cfg = rd.parent / f"{rd.name}.bench.toml"
     cfg.write_text(config_toml(spec))
     argv = [sys.executable, "-m", "trackshift", "up", "--config", str(cfg), "--quiet"]
-    argv += ["--preset", spec.preset, "--seed", str(spec.seed), "--run-dir", str(rd)]
+    argv += ["--preset", spec.preset, "--seed", str(spec.seed), "--out", str(rd)]
     argv += ["--train-steps", str(spec.train_steps), "--eval-steps", str(spec.eval_steps)]
     if spec.realtime:
         argv.append("--realtime")

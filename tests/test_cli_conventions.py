@@ -199,3 +199,33 @@ def test_sweep_passes_set_to_every_run_and_checks_it_first(
     assert main(argv) == 2
     assert "[learner].lrr: unknown learner field" in capsys.readouterr().err
     assert not out.exists()
+
+
+# -- the docs list the options ---------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", ["up", "sweep", "health"])
+def test_every_option_is_documented(name: str) -> None:
+    import re
+
+    module = importlib.import_module(COMMANDS[name][0])
+    parser = module.build_parser()
+    options = set(re.findall(r"(?<![\w-])--[a-z][a-z-]+", parser.format_help())) - {"--help"}
+    assert "--log-level" in options
+    docs = (ROOT / "README.md").read_text() + "".join(
+        p.read_text() for p in sorted((ROOT / "docs").glob("*.md"))
+    )
+    missing = sorted(o for o in options if not re.search(re.escape(o) + r"(?![\w-])", docs))
+    assert missing == [], f"trackshift {name}: options in no doc: {missing}"
+
+
+def test_up_and_sweep_pass_the_log_level_on(tmp_path: Path) -> None:
+    from trackshift.run.up import service_commands
+
+    cmds, _ = service_commands(tmp_path / "config.json", tmp_path, [], log_level="DEBUG")
+    for argv in cmds.values():
+        assert argv[argv.index("--log-level") + 1] == "DEBUG"
+    cmds, _ = service_commands(tmp_path / "config.json", tmp_path, [])
+    assert all("--log-level" not in argv for argv in cmds.values())  # INFO: the default
+    cfg = _sweep("--seeds", "1", "--out", str(tmp_path / "s"), "--log-level", "warning")
+    assert cfg.overrides()[-2:] == ["--log-level", "WARNING"]

@@ -244,7 +244,7 @@ def run_jobs(jobs: Sequence[Job], jobs_at_once: int) -> int:
             config.write_text(job.config)
             argv = [sys.executable, "-m", "trackshift", "up", "--transport", "inproc",
                     "--preset", job.preset, "--seed", str(job.seed), "--config", str(config),
-                    "--run-dir", str(job.run_dir), "--quiet"]  # fmt: skip
+                    "--out", str(job.run_dir), "--quiet"]  # fmt: skip
             env = {**os.environ, **SINGLE_THREADED}
             running.append((job, subprocess.Popen(argv, env=env), time.monotonic()))
         time.sleep(2)

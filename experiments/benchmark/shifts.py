@@ -59,7 +59,7 @@ def run(out: Path, seeds: int, steps: int, eval_steps: int, jobs: int) -> None:
         config = out / f"{name}.toml"
         config.write_text(experiment_file(name, steps, eval_steps))
         cmd = [sys.executable, "-m", "trackshift", "sweep", "--presets", "dqn-er"]
-        cmd += ["--seeds", str(seeds), "--jobs", str(jobs), "--out", str(out / name)]
+        cmd += ["--num-seeds", str(seeds), "--jobs", str(jobs), "--out", str(out / name)]
         cmd += ["--config", str(config), "--transport", "inproc", "--no-report", "--quiet"]
         print(" ".join(cmd), flush=True)
         subprocess.run(cmd, check=True)

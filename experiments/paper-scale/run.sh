@@ -24,6 +24,6 @@ cd "${CODE:-.}"
 for p in "${presets[@]}"; do
   config=()
   [ -f "$HERE/$p.toml" ] && config=(--config "$HERE/$p.toml")
-  "$PY" -m trackshift sweep --presets "$p" --seeds 3 --jobs "${JOBS:-1}" --out "$OUT" \
+  "$PY" -m trackshift sweep --presets "$p" --num-seeds 3 --jobs "${JOBS:-1}" --out "$OUT" \
     "${config[@]}" "${schedule_args[@]}" --no-report --quiet
 done
