@@ -10,7 +10,7 @@ from collections.abc import Sequence
 import cv2
 import numpy as np
 
-from services.common.options import add_log_level
+from services.common.options import add_list, add_log_level
 from services.common.runtime import setup_logging
 from services.simulator.floor import floor_for
 from services.simulator.scenes import SCENES, get_scene
@@ -28,7 +28,7 @@ def tracks_main(argv: Sequence[str] | None = None) -> int:
         prog="trackshift tracks",
         description=f"List the known tracks (built-in, ${TRACK_PATH_ENV}, --track-dir).",
     )
-    parser.add_argument("--track-dir", action="append", default=[], help="extra track directory")
+    add_list(parser, "--track-dir", metavar="DIR", help="extra track directories")
     parser.add_argument("--json", action="store_true", help="print JSON instead of a table")
     add_log_level(parser)
     args = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
@@ -73,7 +73,7 @@ def preview_main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--track", required=True, help="track name or path to a track file")
     parser.add_argument("--out", required=True, help="output PNG file")
     parser.add_argument("--scene", default="default", choices=list(SCENES))
-    parser.add_argument("--track-dir", action="append", default=[], help="extra track directory")
+    add_list(parser, "--track-dir", metavar="DIR", help="extra track directories")
     parser.add_argument("--width", type=int, default=1200, help="overview width in pixels")
     add_log_level(parser)
     args = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
