@@ -13,6 +13,7 @@ import zenoh
 
 from protocol.keys import Keys
 from protocol.session import free_tcp_endpoint, open_session, zenoh_config
+from tests.common.helpers import CONFIG, kill, wait_for_line
 from trackshift.tools.health import main
 
 pytestmark = pytest.mark.timeout(60)
@@ -90,3 +91,26 @@ def test_as_a_process_with_a_token_and_without(peer: tuple[zenoh.Session, str]) 
     argv[-1] = "1"
     down = subprocess.run(argv, cwd=REPO, capture_output=True, text=True, timeout=45)
     assert down.returncode == 1, down.stderr
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(120)
+def test_a_real_learner_is_up_until_it_stops(tmp_path: Path) -> None:
+    endpoint = free_tcp_endpoint()
+    config = tmp_path / "exp.toml"
+    config.write_text(CONFIG)  # run id lock-test
+    log = tmp_path / "learner.log"
+    argv = [sys.executable, "-m", "trackshift", "learner", "--config", str(config)]
+    argv += ["--run-dir", str(tmp_path / "run"), "--listen", endpoint]
+    with open(log, "wb") as out:
+        proc = subprocess.Popen(argv, cwd=REPO, stdout=out, stderr=subprocess.STDOUT)
+    try:
+        wait_for_line(proc, log, "learner up", 90)
+        check = ["--config", str(config), "--connect", endpoint, "--timeout", "10"]
+        assert main(["learner", *check]) == 0
+        assert main(["simulator", *check[:-1], "1"]) == 1  # not started
+        proc.terminate()
+        assert proc.wait(30) == 0
+        assert main(["learner", *check[:-1], "1"]) == 1
+    finally:
+        kill(proc)
