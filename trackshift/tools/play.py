@@ -18,6 +18,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
+from services.common.options import add_list, add_log_level
+from services.common.runtime import setup_logging
 from services.simulator.scenes import SCENES
 from services.simulator.tracks import TrackError, load_track
 
@@ -196,7 +198,7 @@ def _parser() -> argparse.ArgumentParser:
     )
     p.add_argument("run_dir", metavar="RUN_DIR", help="a run directory, or a snapshot .snap file")
     p.add_argument("--track", required=True, help="track name or path to a track file")
-    p.add_argument("--track-dir", action="append", default=[], help="extra track directory")
+    add_list(p, "--track-dir", metavar="DIR", help="extra track directories")
     p.add_argument("--scene", default="default", help=f"one of {', '.join(SCENES)}")
     p.add_argument("--episodes", type=int, default=1, help="episodes to play (default 1)")
     p.add_argument(
@@ -220,6 +222,7 @@ def _parser() -> argparse.ArgumentParser:
         help="write a Rerun recording (default: next to --video, else play.rrd here)",
     )
     p.add_argument("--quiet", action="store_true", help="print only each episode's return")
+    add_log_level(p)
     return p
 
 
@@ -235,6 +238,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     :returns: 0 done, 1 an output file cannot be written, 2 bad input.
     """
     args = _parser().parse_args(list(sys.argv[1:] if argv is None else argv))
+    setup_logging("play", args.log_level)
     if args.scene not in SCENES:
         return _fail(f"--scene: unknown scene {args.scene!r}; known scenes: {', '.join(SCENES)}")
     if args.episodes < 1:
