@@ -81,6 +81,7 @@ def resolve_experiment(doc: dict[str, Any]) -> Experiment:
             "eval_start_offset": evaluator.eval_start_offset,
             "eval_start_heading_deg": evaluator.eval_start_heading_deg,
             "curve_window": evaluator.curve_window,
+            "tensorboard": evaluator.tensorboard,
         },
     }
     return Experiment(run_id, sim, learner, evaluator, document)

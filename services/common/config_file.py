@@ -29,7 +29,7 @@ EXPERIMENT_KEYS = (
 """The keys of ``[experiment]``; anything else is refused (a typo would otherwise be ignored)."""
 EVALUATOR_KEYS = (
     "matrix", "curve_steps", "record", "eval_blocks", "eval_start_offset",
-    "eval_start_heading_deg", "curve_window",
+    "eval_start_heading_deg", "curve_window", "tensorboard",
 )  # fmt: skip
 """The keys of ``[evaluator]``."""
 SCHEDULE_KEYS = ("subtasks",)

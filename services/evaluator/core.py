@@ -6,8 +6,8 @@ and the other ``on_*`` methods), calls :meth:`EvaluatorCore.start_next` every tu
 :meth:`EvaluatorCore.idle` when nothing came; the core publishes through ``emit`` and asks the
 simulator and the learner through ``peers``. It never waits: what is to be done later it says
 (:attr:`EvaluatorCore.retry_at`, :attr:`EvaluatorCore.finished`). It writes the run directory's
-evaluator files: the state file, traces, the recording, ``results.json``, ``episodes.csv`` and
-its stats file.
+evaluator files: the state file, traces, the recording, ``metrics.csv`` (and TensorBoard's event
+files when asked for), ``results.json``, ``episodes.csv`` and its stats file.
 """
 
 from __future__ import annotations
@@ -47,6 +47,15 @@ from services.evaluator.consistency import (
 )
 from services.evaluator.jobs import EvalJob
 from services.evaluator.metrics import EpisodeTracker, TrainCurve, episodes_csv
+from services.evaluator.metrics_csv import (
+    METRICS,
+    MetricsCsv,
+    Row,
+    episode_row,
+    eval_row,
+    learner_row,
+    train_row,
+)
 from services.evaluator.plan import Cell, CellResult, EvalPlan, eval_env, eval_seed, job_name
 from services.evaluator.recording import RunRecorder
 from services.evaluator.results import (
@@ -57,6 +66,7 @@ from services.evaluator.results import (
     trace_document,
 )
 from services.evaluator.settings import EvaluatorSettings
+from services.evaluator.tensorboard import TENSORBOARD, TensorBoardLog
 from services.evaluator.timing import timing_fields, train_wall_s
 from services.policy.greedy import GreedyPolicy
 from services.policy.observation import Observation
@@ -140,6 +150,12 @@ class EvaluatorCore:
         self.retry_at: float | None = None
         """The clock time before which no evaluation env is asked for again (the simulator
         refused one or did not answer); None: no such wait."""
+        self.metrics: MetricsCsv | None = None
+        """``metrics.csv``, open from :meth:`start` to :meth:`close` (None without a run dir)."""
+        self.metrics_at: int | None = 0
+        """Where ``metrics.csv`` goes on from: 0 afresh, a resumed state file's offset, None
+        to keep it whole (a state file that kept no offset)."""
+        self.tensorboard: TensorBoardLog | None = None
 
     # -- life -------------------------------------------------------------------------------
     def start(self) -> bool:
@@ -150,6 +166,13 @@ class EvaluatorCore:
         """
         resumed = self._resume()
         self.recorder = self._open_recorder()
+        if self.run_dir is not None:
+            self.metrics = MetricsCsv(self.run_dir / METRICS, self.metrics_at)
+            if self.settings.tensorboard:
+                # Events from after the state file (or from a start that kept none) are hidden:
+                # the rows of those steps come again.
+                purge = self.train_steps + 1 if resumed else 0
+                self.tensorboard = TensorBoardLog(self.run_dir / TENSORBOARD, purge)
         return resumed
 
     @property
@@ -174,6 +197,10 @@ class EvaluatorCore:
         if self.recorder is not None:
             self.recorder.close()
             self.recorder = None
+        for sink in (self.metrics, self.tensorboard):
+            if sink is not None:
+                sink.close()
+        self.metrics = self.tensorboard = None
         write_service_stats(
             self.run_dir,
             "evaluator",
@@ -263,9 +290,10 @@ class EvaluatorCore:
             self.plan.add_curve_point(ann.version, ann.subtask, ann.step)
 
     def on_stats(self, stats: LearnerStats) -> None:
-        """The learner's periodic figures, for the recording."""
+        """The learner's periodic figures, for the recording and ``metrics.csv``."""
         if self.recorder is not None:
             self.recorder.log_learner_stats(stats.step, stats.epsilon, stats.loss)
+        self._metrics_row(learner_row(stats, self._track_of(stats.subtask)))
 
     def on_alive(self, service: str, present: bool) -> None:
         """Another service's liveliness: the simulator gone during an evaluation takes its env
@@ -390,8 +418,12 @@ class EvaluatorCore:
         self.eval_wall_s += self.clock() - self.job_t0
         self.eval_steps_done += job.stats.steps
         self.eval_frames_ahead += job.ahead
+        policy = self.announced.get(cell.version)
+        track = job.setting["track"]
         if cell.row < 0:
             self.curve.append(curve_point(cell, job.stats))
+            if policy is not None:
+                self._metrics_row(eval_row("curve", policy, cell.column, track, job.stats))
         else:
             result = self.plan.record(cell, job.stats, list(job.actions.counts))
             if self.run_dir is not None and cell.block == 0:
@@ -400,6 +432,9 @@ class EvaluatorCore:
                 atomic_write_json(path, trace)
             if result is not None:
                 self._cell_finished(cell, result)
+                if policy is not None:
+                    row = eval_row("matrix", policy, cell.column, track, result.stats)
+                    self._metrics_row(row)
         self.job = self.cell = None
         self.checkpoint()
 
@@ -458,8 +493,15 @@ class EvaluatorCore:
             self.train_steps += 1
         sub = self._subtask(frame.subtask)
         sub.history.add(frame)
+        windows = len(sub.curve.points)
         sub.curve.add(frame)
         episode = self.train_episodes.add(frame)
+        # A window closed, or the sub-task's last one cut short by its end.
+        if len(sub.curve.points) > windows or (frame.subtask_end and sub.curve.current.steps):
+            point = sub.curve.as_list()[-1]
+            self._metrics_row(train_row(frame.step, frame.subtask, sub.track, point))
+        if episode is not None:
+            self._metrics_row(episode_row(episode, self._track_of(episode.subtask)))
         rec = self.recorder
         if rec is not None:
             if not frame.first:
@@ -489,6 +531,18 @@ class EvaluatorCore:
                            "pending frame, the history will miss those before", first,
                            reply.error)  # fmt: skip
             self.train_order.resync()
+
+    def _metrics_row(self, row: Row) -> None:
+        """A row of ``metrics.csv`` (and of the event files)."""
+        if self.metrics is not None:
+            self.metrics.write(row)
+        if self.tensorboard is not None:
+            self.tensorboard.write(row)
+
+    def _track_of(self, subtask: int) -> str:
+        """The track of a sub-task seen ("" before its start event)."""
+        sub = self.subtasks.get(subtask)
+        return "" if sub is None or sub.track == "?" else sub.track
 
     def _subtask(self, index: int) -> SubtaskResult:
         if index not in self.subtasks:
@@ -553,7 +607,10 @@ class EvaluatorCore:
             "eval_wall_s": self.eval_wall_s,
             "train_wall_s": self._train_wall_s(),
             "untimed_train_steps": self.untimed_train_steps,
+            "metrics_bytes": None if self.metrics is None else self.metrics.offset(),
         }
+        if self.tensorboard is not None:
+            self.tensorboard.flush()
         statefile.save(self.run_dir / statefile.EVALUATOR_FILE, "evaluator", state)
 
     def _fingerprint(self) -> dict[str, str]:
@@ -601,6 +658,8 @@ class EvaluatorCore:
             plan = EvalPlan.from_data(d["plan"])
             for point in values["curve"]:
                 expect(point, dict, "curve[]")
+            # Absent from a state file of a build before metrics.csv: the file is kept whole.
+            metrics_at = expect(d.get("metrics_bytes"), (int, type(None)), "metrics_bytes")
         except statefile.RESTORE_ERRORS as exc:
             raise statefile.refuse(label, f"not an evaluator state ({exc})") from None
         if d["run"] != self._fingerprint():
@@ -613,6 +672,7 @@ class EvaluatorCore:
         for name, value in values.items():
             setattr(self, name, value)
         self.subtasks, self.train_episodes, self.plan = subtasks, episodes, plan
+        self.metrics_at = metrics_at
 
     _STATE_TYPES: ClassVar[dict[str, type | tuple[type, ...]]] = {
         "schedule_count": (int, type(None)), "schedule_done": bool, "train_last_seq": int,

@@ -54,6 +54,9 @@ class EvaluatorSettings:
     """World ``start_heading_deg`` of every evaluation env (degrees; 0: the setting's own)."""
     curve_window: int = 500
     """Training steps per window of the training curve (``train_curve`` in results.json)."""
+    tensorboard: bool = False
+    """Also write ``metrics.csv``'s rows as TensorBoard event files (``tensorboard/`` in the run
+    directory; needs the optional ``tensorboard`` package)."""
 
     def eval_overrides(self) -> dict[str, float]:
         """The world overrides laid over every evaluation env's setting: only those that are
@@ -95,10 +98,17 @@ def resolve(doc: dict[str, Any]) -> EvaluatorSettings:
     offset = _number(ev, "eval_start_offset", MAX_START_OFFSET)
     heading = _number(ev, "eval_start_heading_deg", MAX_START_HEADING_DEG)
     window = integer(ev.get("curve_window", 500), "[evaluator].curve_window", 1, MAX_STEPS)
+    tensorboard = ev.get("tensorboard", False)
+    if not isinstance(tensorboard, bool):
+        raise ConfigError(f"[evaluator].tensorboard: must be true or false, got {tensorboard!r}")
+    if tensorboard:
+        from services.evaluator.tensorboard import check_available
+
+        check_available()  # refused before anything starts, not when the evaluator opens it
     return EvaluatorSettings(
         preset, seed, steps, matrix, curve, record, train_envs(doc), schedule_facts(doc),
         eval_blocks=blocks, eval_start_offset=offset, eval_start_heading_deg=heading,
-        curve_window=window,
+        curve_window=window, tensorboard=tensorboard,
     )  # fmt: skip
 
 

@@ -137,6 +137,8 @@ class LearnerCore:
         self.ends_apart = 0
         """Rounds in which some envs ended a sub-task and others did not."""
         self.done = False
+        self.next_periodic = self._periodic_after(0)
+        """The step at which the next periodic snapshot is due (0: none are taken)."""
 
     @property
     def single(self) -> bool:
@@ -326,6 +328,16 @@ class LearnerCore:
         loss = metrics.get("loss")
         if loss is not None:
             self.last_loss = float(loss)
+        if not self.unlearned and self.next_periodic and self.step >= self.next_periodic:
+            # Right after the update that reached the period, before any checkpoint of that
+            # step: a resumed learner has then always taken the snapshots up to its step.
+            self.next_periodic = self._periodic_after(self.step)
+            self._snapshot("periodic")
+
+    def _periodic_after(self, step: int) -> int:
+        """The first multiple of ``snapshot_period`` after ``step``; 0 when the period is 0."""
+        period = self.settings.config.snapshot_period
+        return (step // period + 1) * period if period else 0
 
     def _maybe_checkpoint(self, starting: bool = False) -> None:
         # At the same training steps as the simulator's checkpoints, so that its journal
@@ -495,6 +507,7 @@ class LearnerCore:
             raise statefile.refuse(label, f"does not match this learner ({exc!r})") from None
         for name, value in values.items():
             setattr(self, name, value)
+        self.next_periodic = self._periodic_after(self.step)
         self.recent_returns.clear()
         self.recent_returns.extend(returns)
         env = self.envs[0]

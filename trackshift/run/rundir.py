@@ -2,8 +2,9 @@
 same experiment, refuse another's, clear it for ``--fresh``).
 
 The layout, by the writers: ``config.json`` (``up``, the resolved experiment), ``results.json``
-(the evaluator, atomically and last: its presence means the run is complete), ``episodes.csv``
-and ``traces/`` (the evaluator), ``state/`` (the simulator's checkpoints and action log),
+(the evaluator, atomically and last: its presence means the run is complete), ``episodes.csv``,
+``metrics.csv`` (as the run goes), ``tensorboard/`` (when switched on) and ``traces/`` (the
+evaluator), ``state/`` (the simulator's checkpoints and action log),
 ``checkpoints/`` and ``snapshots/`` (the learner), ``stats/<service>.json`` (every service),
 ``recordings/`` (the evaluator's Rerun files), ``logs/<service>.log`` (``up``), and the lock
 files ``.<owner>.lock``.
@@ -28,6 +29,8 @@ if TYPE_CHECKING:
 CONFIG = "config.json"
 RESULTS = "results.json"
 EPISODES = "episodes.csv"
+METRICS = "metrics.csv"
+TENSORBOARD = "tensorboard"
 TRACES = "traces"
 STATE = "state"
 CHECKPOINTS = "checkpoints"
@@ -36,8 +39,10 @@ STATS = "stats"
 RECORDINGS = "recordings"
 LOGS = "logs"
 
-RUN_FILES = frozenset({CONFIG, RESULTS, EPISODES})
-RUN_FOLDERS = frozenset({CHECKPOINTS, LOGS, RECORDINGS, SNAPSHOTS, STATE, STATS, TRACES})
+RUN_FILES = frozenset({CONFIG, RESULTS, EPISODES, METRICS})
+RUN_FOLDERS = frozenset(
+    {CHECKPOINTS, LOGS, RECORDINGS, SNAPSHOTS, STATE, STATS, TENSORBOARD, TRACES}
+)
 """A run directory's own sub-folders (never a run directory themselves)."""
 RUN_ENTRIES = RUN_FILES | RUN_FOLDERS
 """What a run writes into its directory (besides the services' ``.<name>.*.tmp`` files)."""
@@ -82,6 +87,7 @@ def document_differences(stored: dict[str, Any], new: dict[str, Any]) -> list[st
         _flatten(json.loads(json.dumps(doc)), "", out)  # tuples and lists alike, as in JSON
         out.pop("experiment.run_id", None)
         out.pop("experiment.stall_timeout", None)  # how `up` watches, not what runs
+        out.pop("evaluator.tensorboard", None)  # another view of metrics.csv, nothing more
         flat.append(out)
     old, now = flat
     missing = object()
