@@ -89,10 +89,15 @@ def _head(schedule: str) -> str:
     return COMMON.replace("[experiment]\n", f'[experiment]\nschedule = "{schedule}"\n')
 
 
+PINNED_LEARNER: dict[str, Any] = {"snapshot_period": 0}
+"""Learner fields pinned to the values the study's first runs resolved to: no periodic
+snapshots (the learning curve a later default turned on would add evaluations, and a partial run
+would no longer resume under its stored config.json)."""
+
+
 def _learner(overrides: dict[str, Any]) -> str:
-    if not overrides:
-        return ""
-    return "\n[learner]\n" + "".join(f"{k} = {toml_value(v)}\n" for k, v in overrides.items())
+    fields = {**PINNED_LEARNER, **overrides}
+    return "\n[learner]\n" + "".join(f"{k} = {toml_value(v)}\n" for k, v in fields.items())
 
 
 def arm_config(learner: dict[str, Any]) -> str:
@@ -103,7 +108,7 @@ def arm_config(learner: dict[str, Any]) -> str:
 def single_config(setting: str) -> str:
     """The single-task reference of ``setting``: the phase on it alone."""
     name = f"single-{setting}"
-    return _head(name) + _schedule(name, [_subtask(SETTINGS[setting], PHASE_STEPS)])
+    return _head(name) + _learner({}) + _schedule(name, [_subtask(SETTINGS[setting], PHASE_STEPS)])
 
 
 def multitask_config() -> str:
@@ -114,7 +119,7 @@ def multitask_config() -> str:
     mixed = {"mix": list(SETTINGS.values()), "mix_period": MIX_PERIOD}
     phases = [_subtask(mixed, 2 * len(SETTINGS) * PHASE_STEPS)]
     phases += [_subtask(ov, 1) for ov in SETTINGS.values()]
-    return _head("multitask") + _schedule("multitask", phases)
+    return _head("multitask") + _learner({}) + _schedule("multitask", phases)
 
 
 def chosen(arm: str) -> dict[str, Any]:

@@ -12,9 +12,9 @@ empty:
 - ``matrix``: a cell of the task x policy matrix finished (a policy on a setting).
 
 The evaluator's core, which sees all of it, builds each row with the functions here and hands
-it to :class:`MetricsCsv` (file I/O only, no Zenoh). Each row is flushed as written (a crashed run keeps its rows); :meth:`MetricsCsv.offset` is what the
-core's state file keeps, and a resumed core cuts the file back to it, so that the rows it writes
-again after the resume are not doubled.
+it to :class:`MetricsCsv` (file I/O only, no Zenoh). Each row is flushed as written (a crashed
+run keeps its rows); :meth:`MetricsCsv.offset` is what the core's state file keeps, and a
+resumed core cuts the file back to it, so that the rows it writes again are not doubled.
 """
 
 from __future__ import annotations

@@ -4,6 +4,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 from pathlib import Path
 from typing import Any
 
@@ -32,10 +33,8 @@ def check_available() -> None:
 
     :raises ConfigError: the ``tensorboard`` package is missing (the field named).
     """
-    try:
-        import tensorboard  # noqa: F401
-    except ImportError:
-        raise ConfigError(MISSING) from None
+    if importlib.util.find_spec("tensorboard") is None:
+        raise ConfigError(MISSING)
 
 
 class TensorBoardLog:

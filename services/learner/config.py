@@ -105,8 +105,11 @@ class LearnerConfig:
     torch_threads: int = 1
     """torch intra-op threads, and numpy's BLAS threads alike (1: the machine is shared and
     batch-1 work does not scale)."""
-    snapshot_period: int = 0
-    """Environment steps between periodic policy snapshots (0 = only at sub-task ends)."""
+    snapshot_period: int = 10_000
+    """Environment steps between periodic policy snapshots, each evaluated greedily for
+    ``[evaluator].curve_steps`` steps: the learning curve (0 = only at sub-task ends). With the
+    default 1,000 curve steps the curve's evaluations are a tenth of the training steps, each
+    cheaper than a training step (no update): under 10% of the run (docs/CONFIG.md)."""
     checkpoint_period: int = 10_000
     """Environment steps between checkpoints of the whole learner state (0 = off)."""
     act_first: bool = False

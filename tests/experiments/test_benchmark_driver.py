@@ -49,6 +49,8 @@ def test_every_benchmark_and_search_run_resolves() -> None:
         assert exp.evaluator.eval_blocks == 5, job.run_dir
         assert exp.evaluator.eval_overrides() == {"start_offset": 0.005, "start_heading_deg": 10.0}
         assert exp.document["evaluator"]["curve_window"] == 500
+        # no periodic snapshots, as the study's first runs (before the learning curve's default)
+        assert exp.learner.config.snapshot_period == 0, job.run_dir
         subtasks = exp.document["experiment"]["schedule"]["subtasks"]
         expected = {"arms": 6, "search": 6}.get(job.run_dir.parts[2])
         if expected is None:  # references: one phase alone, or the mix and its one-step phases
@@ -87,6 +89,7 @@ def test_the_revisit_settings_are_the_driver_s() -> None:
 def test_every_shift_probe_resolves(name: str) -> None:
     exp = _resolve(shifts.experiment_file(name, 100, 20), "dqn-er", 1)
     assert exp.document["experiment"]["eval_steps"] == 20
+    assert exp.learner.config.snapshot_period == 0
     subtasks = tomllib.loads(shifts.experiment_file(name, 100, 20))["schedules"]["probe"]
     assert subtasks["subtasks"][0]["overrides"] == shifts.CANDIDATES[name]
     assert len(subtasks["subtasks"]) == 1 + len(shifts.CANDIDATES)

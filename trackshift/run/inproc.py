@@ -41,6 +41,7 @@ from services.evaluator.core import EvaluatorCore
 from services.learner.core import LearnerCore
 from services.simulator.core import SimulatorCore
 from trackshift.experiment import Experiment
+from trackshift.run.progress import Status, mean
 
 STATS_PERIOD_S = 0.5
 MAX_REFUSALS = 5
@@ -248,15 +249,43 @@ class InProcessRun:
             raise TypeError(f"no route for {type(msg).__name__}")
 
 
+def status_of(run: InProcessRun, rate: float | None = None) -> Status:
+    """Where an in-process run is, for the progress display.
+
+    :param rate: training steps per second, as the caller measured (None: not yet).
+    """
+    learner, evaluator = run.learner, run.evaluator
+    eval_steps = evals = 0
+    if evaluator is not None:
+        job = evaluator.job
+        eval_steps = evaluator.eval_steps_done + (0 if job is None else job.stats.steps)
+        evals = sum(evaluator.plan.own(r, c) for r, c in evaluator.plan.done)
+    return Status(
+        step=learner.step // len(learner.envs),
+        subtask=max(learner.subtask, 0),
+        eval_steps=eval_steps,
+        evals=evals,
+        epsilon=float(learner.agent.epsilon),
+        rate=rate,
+        recent_return=mean(list(learner.recent_returns)),
+        training_done=evaluator is not None and evaluator.schedule_done,
+    )
+
+
 def run_in_process(
     exp: Experiment,
     run_dir: Path,
     checkpoint_every: int,
     say: Callable[[str], None],
     log_file: Path,
+    show: Callable[[Status], None] | None = None,
 ) -> int:
     """``trackshift up --transport inproc``: the run in this process, its log in ``log_file``;
-    the exit code (0 done, 1 failed, 2 a state file refused, 130 interrupted)."""
+    the exit code (0 done, 1 failed, 2 a state file refused, 130 interrupted).
+
+    :param say: where its messages go.
+    :param show: the progress display, called about every :data:`PROGRESS_PERIOD_S` seconds.
+    """
     from services.common.statefile import StateFileError
     from services.learner.errors import DivergenceError
 
@@ -267,13 +296,16 @@ def run_in_process(
     log.setLevel(logging.INFO)
     log.addHandler(handler)
     log.propagate = False
-    total = sum(t.steps for t in exp.sim.schedule.subtasks)
-    count = len(exp.sim.schedule.subtasks)
+    last = {"at": time.monotonic(), "step": -1}
 
     def progress(run: InProcessRun) -> None:
-        sub = max(run.learner.subtask, 0) + 1
-        done = 0 if run.evaluator is None else len(run.evaluator.plan.done)
-        say(f"step {run.learner.step}/{total}, sub-task {sub}/{count}, {done} evaluations done")
+        if show is None:
+            return
+        now = time.monotonic()
+        step = run.learner.step
+        rate = None if last["step"] < 0 else (step - last["step"]) / max(now - last["at"], 1e-9)
+        last["at"], last["step"] = now, step
+        show(status_of(run, rate))
 
     try:
         run = InProcessRun(exp, run_dir, checkpoint_every, log)

@@ -1,5 +1,5 @@
 """``up``'s own Zenoh session: what the services say about the run's progress, for the progress
-line and the stall watchdog. It only listens: a message it cannot decode is skipped (the
+display and the stall watchdog. It only listens: a message it cannot decode is skipped (the
 services count rejections)."""
 
 from __future__ import annotations
@@ -10,11 +10,12 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from protocol.keys import TRAIN_ENV, Keys
+from trackshift.run.progress import Status, mean
 
 
 @dataclass
 class Progress:
-    """What the monitor has heard, for the progress line and the stall watchdog."""
+    """What the monitor has heard, for the progress display and the stall watchdog."""
 
     step: int = 0
     subtask: int = 0
@@ -30,14 +31,23 @@ class Progress:
     stats_at: float | None = None
     """When (``time.monotonic``) the learner's last stats arrived; None before any."""
     eval_moves: int = 0
-    """Evaluation commands seen that differ from the one before (a re-sent one is no step)."""
+    """Evaluation commands seen that differ from the one before (a re-sent one is no step):
+    the evaluation steps run."""
 
-    def line(self) -> str:
-        mean = sum(self.returns) / len(self.returns) if self.returns else float("nan")
-        return (
-            f"sub-task {self.subtask + 1}/{self.subtask_count or '?'} {self.track:<8} "
-            f"step {self.step:>7}  eps {self.epsilon:.3f}  {self.rate:7.0f} steps/s  "
-            f"recent returns {mean:8.2f}  evaluations {self.evals}/{self.subtask_count or '?'}"
+    def status(self, train_envs: int = 1) -> Status:
+        """What the progress display shows (the learner counts every training env's steps)."""
+        return Status(
+            step=self.step // max(train_envs, 1),
+            subtask=self.subtask,
+            eval_steps=self.eval_moves,
+            evals=self.evals,
+            epsilon=self.epsilon,
+            rate=self.rate,
+            recent_return=mean(self.returns),
+            # The first stats come before the first step (the schedule waits for every
+            # service): the run has started once it has moved.
+            started=self.step > 0 or self.eval_moves > 0 or self.training_done,
+            training_done=self.training_done,
         )
 
     def signature(self) -> tuple[Any, ...]:

@@ -66,6 +66,7 @@ from services.common.statefile import StateFileError
 from services.learner.agents import deep_algorithms
 from trackshift.experiment import Experiment, resolve_experiment
 from trackshift.run.monitor import Monitor, Progress
+from trackshift.run.progress import ProgressView, totals_of
 from trackshift.run.rundir import (
     CONFIG,
     RESULTS,
@@ -336,12 +337,19 @@ def in_process(args: argparse.Namespace, exp: Experiment, run_dir: Path) -> int:
     say = sayer(args.quiet)
     say(f"run {exp.run_id} in process: preset {exp.learner.preset}, seed {exp.sim.seed}, "
         f"dir {run_dir}")  # fmt: skip
-    with stop_signals_interrupt():
-        code = run_in_process(
-            exp, run_dir, checkpoint_every(exp.document), say, log_path(run_dir, "inproc")
-        )
+    view = progress_view(args.quiet, exp)
+    try:
+        with stop_signals_interrupt():
+            code = run_in_process(
+                exp, run_dir, checkpoint_every(exp.document), say, log_path(run_dir, "inproc"),
+                show=None if view is None else view.update,
+            )  # fmt: skip
+    finally:
+        if view is not None:
+            view.close()
     if code == 0:
         print_results(run_dir / RESULTS)
+        print_summary(run_dir)
     return code
 
 
@@ -368,6 +376,7 @@ def supervise(args: argparse.Namespace, exp: Experiment, run_dir: Path, stall_s:
     # Once: the signals after the first are ignored while the services stop.
     monitor: Monitor | None = None
     progress = Progress(subtask_count=len(exp.sim.schedule.subtasks))
+    view = progress_view(args.quiet, exp)
     watchdog = Watchdog(stall_s)
     with stop_signals_interrupt():
         try:
@@ -432,18 +441,22 @@ def supervise(args: argparse.Namespace, exp: Experiment, run_dir: Path, stall_s:
                 if watchdog.stalled():
                     stall = stall_message(progress, total_steps, stall_s, run_dir, now)
                     break
-                if now - last_print >= 1.0:
-                    say(progress.line())
+                if view is not None and now - last_print >= 0.5:
+                    view.update(progress.status(exp.sim.train_envs))
                     last_print = now
                 time.sleep(0.1)
         except KeyboardInterrupt:
             interrupted = True
+            if view is not None:
+                view.close()
             say("interrupted: stopping the services")
         finally:
             # A second signal must not cut the stop short (the services would lose their last
             # checkpoint and keep the run directory): from here on they are only ignored.
             for sig in STOP_SIGNALS:
                 signal.signal(sig, ignore_stop_signals)
+            if view is not None:
+                view.close()
             if monitor is not None:
                 monitor.close()
             for svc in reversed(services):
@@ -475,6 +488,7 @@ def supervise(args: argparse.Namespace, exp: Experiment, run_dir: Path, stall_s:
     print_results(results_path)
     for line in _service_report(run_dir, services):
         print(line)
+    print_summary(run_dir)
     return 0
 
 
@@ -508,6 +522,22 @@ def print_results(results_path: Path, *, path: bool = True) -> None:
     print(results_table(json.loads(results_path.read_text())))
     if path:
         print(f"results: {results_path}")
+
+
+def print_summary(run_dir: Path) -> None:
+    """Forgetting, backward transfer and the commands to run next, after the results table."""
+    from trackshift.run.progress import summary_lines
+
+    for line in summary_lines(json.loads((run_dir / RESULTS).read_text()), run_dir):
+        print(line)
+
+
+def progress_view(quiet: bool, exp: Experiment) -> ProgressView | None:
+    """The progress display on stderr (bars on a terminal, plain lines elsewhere); None with
+    ``--quiet``."""
+    if quiet:
+        return None
+    return ProgressView(totals_of(exp), sys.stderr)
 
 
 def sayer(quiet: bool) -> Callable[[str], None]:
