@@ -58,9 +58,7 @@ def test_plain_lines_say_starting_once_then_one_line_a_period_with_totals_and_et
 def test_after_training_the_phase_is_the_evaluation() -> None:
     v, out, _ = view(tty=False)
     v.update(Status(400, 1, 40, evals=1, epsilon=0.1, training_done=True))
-    assert out.getvalue() == (
-        "evaluation: 40/100 (40%), overall 88%, ETA ?, evaluations 1/2\n"
-    )
+    assert out.getvalue() == ("evaluation: 40/100 (40%), overall 88%, ETA ?, evaluations 1/2\n")
 
 
 def test_on_a_terminal_two_bars_with_their_totals() -> None:
