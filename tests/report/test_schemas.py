@@ -3,6 +3,7 @@ committed results are /2), and refuses a /3 document whose new fields are malfor
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Any
 
@@ -51,3 +52,25 @@ def test_a_malformed_version_3_field_is_named(change: dict[str, Any], says: str)
     doc.update(change)
     with pytest.raises(RunError, match=says):
         check_results(doc)
+
+
+@pytest.mark.parametrize(
+    ("learner", "evaluator", "says"),
+    [
+        ({"snapshot_period": 0}, {"curve_steps": 1000}, "periodic snapshots were off ([learner].snapshot_period = 0)"),
+        ({"snapshot_period": 10_000}, {"curve_steps": 0}, "periodic evaluation was off ([evaluator].curve_steps = 0)"),
+        ({"snapshot_period": 10_000}, {"curve_steps": 1000},
+         "its 3,000 training steps are fewer than [learner].snapshot_period (10,000)"),
+    ],
+)  # fmt: skip
+def test_a_run_without_a_learning_curve_is_told_why_not_its_schema(
+    tmp_path: Path, learner: dict[str, Any], evaluator: dict[str, Any], says: str
+) -> None:
+    doc = results_doc("dqn-er", 1, [3, 2, 1], [4, 3, 2], schema=3, matrix=MATRIX)
+    doc["learning_curve"] = []
+    run_dir = write_run(tmp_path / "run", doc)
+    config = json.loads((run_dir / "config.json").read_text())
+    (run_dir / "config.json").write_text(json.dumps({**config, "learner": learner,
+                                                     "evaluator": evaluator}))  # fmt: skip
+    (run,), _ = load_runs([run_dir])
+    assert run.notes == [f"no learning curve: {says}"]

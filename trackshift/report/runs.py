@@ -384,9 +384,29 @@ def load_run(path: Path) -> Run:
             "schema /1: no task x policy matrix, transfer or learning curve "
             "(their figures and tables leave this run out)"
         )
-    elif run.matrix is None:
-        run.notes.append("no matrix in results.json: heat map and transfer left out")
+    else:
+        if run.matrix is None:
+            run.notes.append("no matrix in results.json: heat map and transfer left out")
+        if not run.learning_curve:
+            run.notes.append(f"no learning curve: {no_curve_reason(run)}")
     return run
+
+
+def no_curve_reason(run: Run) -> str:
+    """Why a run of schema 2 or 3 holds no learning-curve point, from its config.json."""
+    cfg = run.config or {}
+    learner, evaluator = cfg.get("learner"), cfg.get("evaluator")
+    period = learner.get("snapshot_period") if isinstance(learner, dict) else None
+    steps = evaluator.get("curve_steps") if isinstance(evaluator, dict) else None
+    trained = sum(int(s.get("train_steps", 0)) for s in run.subtasks)
+    if period == 0:
+        return "periodic snapshots were off ([learner].snapshot_period = 0)"
+    if steps == 0:
+        return "periodic evaluation was off ([evaluator].curve_steps = 0)"
+    if isinstance(period, int) and trained < period:
+        return (f"its {trained:,} training steps are fewer than [learner].snapshot_period "
+                f"({period:,})")  # fmt: skip
+    return "no periodic snapshot was evaluated (builds before the learning curve took none)"
 
 
 def load_runs(arguments: Iterable[str | Path]) -> tuple[list[Run], list[Skipped]]:
