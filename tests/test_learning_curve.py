@@ -13,7 +13,7 @@ import pytest
 
 from protocol.messages import Command, Frame, Message
 from services.common import statefile
-from services.common.config_file import check_document
+from services.common.config_file import ConfigError, check_document
 from services.evaluator.metrics_csv import COLUMNS, METRICS
 from trackshift.experiment import Experiment, resolve_experiment
 from trackshift.run.inproc import InProcessRun
@@ -23,7 +23,9 @@ STEPS = (30, 20)
 TRACKS = ("straight", "straight")
 
 
-def experiment(snapshot_period: int, *, matrix: bool = True) -> Experiment:
+def experiment(
+    snapshot_period: int, *, matrix: bool = True, tensorboard: bool = False
+) -> Experiment:
     """A two-sub-task Q-table run with periodic snapshots every ``snapshot_period`` steps."""
     doc: dict[str, Any] = {
         "experiment": {"run_id": "curves", "preset": "qtable", "seed": 4, "eval_steps": 8,
@@ -31,7 +33,8 @@ def experiment(snapshot_period: int, *, matrix: bool = True) -> Experiment:
         "schedules": {"here": {"subtasks": [{"track": t, "steps": n}
                                             for t, n in zip(TRACKS, STEPS, strict=True)]}},
         "learner": {"snapshot_period": snapshot_period},
-        "evaluator": {"record": False, "curve_steps": 6, "matrix": matrix, "curve_window": 7},
+        "evaluator": {"record": False, "curve_steps": 6, "matrix": matrix, "curve_window": 7,
+                      "tensorboard": tensorboard},
     }  # fmt: skip
     return resolve_experiment(check_document(doc))
 
@@ -126,3 +129,34 @@ def test_a_resumed_run_writes_no_row_twice(tmp_path: Path) -> None:
         return sorted(tuple(row.values()) for row in table if row["kind"] != "learner")
 
     assert steady(rows(stopped)) == steady(rows(tmp_path / "clean"))
+
+
+def test_tensorboard_event_files_hold_the_same_curve(tmp_path: Path) -> None:
+    pytest.importorskip("tensorboard")
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    exp = experiment(10, tensorboard=True)
+    r = run(exp, tmp_path)
+    assert r.evaluator is not None
+    events = EventAccumulator(str(tmp_path / "tensorboard"))
+    events.Reload()
+    assert {"train/reward_per_step", "episode/episode_return", "curve/reward_per_step",
+            "matrix/setting0-straight"} <= set(events.Tags()["scalars"])  # fmt: skip
+    curve = [(e.step, e.value) for e in events.Scalars("curve/reward_per_step")]
+    assert curve == [(p["step"], pytest.approx(p["reward_per_step"], abs=1e-6))
+                     for p in r.evaluator.curve]  # fmt: skip
+
+
+def test_tensorboard_without_its_package_is_refused_naming_the_field(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    import importlib.util
+
+    real = importlib.util.find_spec
+
+    def find_spec(name: str, *args: Any) -> Any:
+        return None if name == "tensorboard" else real(name, *args)
+
+    monkeypatch.setattr(importlib.util, "find_spec", find_spec)
+    with pytest.raises(ConfigError, match=r"\[evaluator\]\.tensorboard: the tensorboard package"):
+        experiment(10, tensorboard=True)

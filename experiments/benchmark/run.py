@@ -60,10 +60,12 @@ eval_blocks = 5
 eval_start_offset = 0.005
 eval_start_heading_deg = 10.0
 curve_window = 500
+curve_steps = 1000
 """
 """What every run of the study shares: evaluation in 5 blocks of 1,000 steps, each a new
 episode from a start pose up to 5 mm and 10 degrees off the line, and the training curve in
-windows of 500 steps."""
+windows of 500 steps (``curve_steps`` as it resolved before its default moved: the study takes
+no periodic snapshots, so none is evaluated, and its config.json stays the same)."""
 
 SEARCH: dict[str, list[dict[str, Any]]] = {
     "dqn-ewc": [{"ewc_lambda": v} for v in (10.0, 100.0, 1000.0)],

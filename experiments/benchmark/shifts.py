@@ -48,7 +48,7 @@ def experiment_file(name: str, steps: int, eval_steps: int) -> str:
     )
     return (
         f'[experiment]\nschedule = "probe"\neval_steps = {eval_steps}\n\n'
-        f"[evaluator]\nrecord = false\n\n"
+        f"[evaluator]\nrecord = false\ncurve_steps = 1000\n\n"
         # As the probes first ran: no periodic snapshots, so no learning-curve evaluations.
         f"[learner]\nsnapshot_period = 0\n\n"
         f"[schedules.probe]\nsubtasks = [\n{rows},\n]\n"

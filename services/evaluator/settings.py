@@ -33,9 +33,10 @@ class EvaluatorSettings:
     matrix: bool = True
     """Evaluate the untrained and every frozen policy on every sub-task's setting (the task x
     policy matrix behind forgetting and transfer); False: only each sub-task's own policy."""
-    curve_steps: int = 1000
+    curve_steps: int = 500
     """Steps of each learning-curve evaluation (of the learner's periodic snapshots, taken every
-    ``[learner].snapshot_period`` steps); 0 = none."""
+    ``[learner].snapshot_period`` steps); 0 = none. The default, 500 per 10,000 training steps,
+    keeps the curve's cost at about 5% of the training's (docs/CONFIG.md)."""
     record: bool = True
     """Write the Rerun recording (``recordings/*.rrd`` in the run directory)."""
     train_envs: int = 1
@@ -88,7 +89,7 @@ def resolve(doc: dict[str, Any]) -> EvaluatorSettings:
     matrix = ev.get("matrix", True)
     if not isinstance(matrix, bool):
         raise ConfigError(f"[evaluator].matrix: must be true or false, got {matrix!r}")
-    curve = integer(ev.get("curve_steps", 1000), "[evaluator].curve_steps", 0, MAX_STEPS)
+    curve = integer(ev.get("curve_steps", 500), "[evaluator].curve_steps", 0, MAX_STEPS)
     blocks = integer(ev.get("eval_blocks", 1), "[evaluator].eval_blocks", 1, MAX_STEPS)
     if steps % blocks:
         raise ConfigError.of_field(

@@ -108,8 +108,9 @@ class LearnerConfig:
     snapshot_period: int = 10_000
     """Environment steps between periodic policy snapshots, each evaluated greedily for
     ``[evaluator].curve_steps`` steps: the learning curve (0 = only at sub-task ends). With the
-    default 1,000 curve steps the curve's evaluations are a tenth of the training steps, each
-    cheaper than a training step (no update): under 10% of the run (docs/CONFIG.md)."""
+    default 500 curve steps the curve's evaluations are 5% of the training steps, each no
+    dearer than a training step (no update): at most about 5% of the training's cost
+    (docs/CONFIG.md)."""
     checkpoint_period: int = 10_000
     """Environment steps between checkpoints of the whole learner state (0 = off)."""
     act_first: bool = False

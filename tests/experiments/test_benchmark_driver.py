@@ -51,6 +51,7 @@ def test_every_benchmark_and_search_run_resolves() -> None:
         assert exp.document["evaluator"]["curve_window"] == 500
         # no periodic snapshots, as the study's first runs (before the learning curve's default)
         assert exp.learner.config.snapshot_period == 0, job.run_dir
+        assert exp.evaluator.curve_steps == 1000, job.run_dir
         subtasks = exp.document["experiment"]["schedule"]["subtasks"]
         expected = {"arms": 6, "search": 6}.get(job.run_dir.parts[2])
         if expected is None:  # references: one phase alone, or the mix and its one-step phases

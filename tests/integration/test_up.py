@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import csv
 import re
 
 import pytest
 
 from services.common.statefile import LEARNER_FILE
+from services.evaluator.metrics_csv import COLUMNS, METRICS
 from tests.integration.conftest import history_figures, load_results
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(600)]
@@ -38,6 +40,15 @@ def test_up_writes_results_for_each_qtable_preset(tiny_up, preset, transport) ->
     check_schema(results)
     assert results["preset"] == preset and results["seed"] == 1
     assert "overall" in proc.stdout  # the paper-style table is printed
+    assert "backward transfer (BWT)" in proc.stdout  # and the summary after it
+    assert f"trackshift report {run_dir}" in proc.stdout
+    # metrics.csv: a row per 500-step training window and per matrix cell, among others.
+    with (run_dir / METRICS).open(newline="") as f:
+        table = list(csv.DictReader(f))
+    assert tuple(table[0]) == COLUMNS
+    kinds = [row["kind"] for row in table]
+    assert kinds.count("train") == 3 * 3000 // 500 and kinds.count("matrix") == 12
+    assert kinds.count("episode") == sum(s["history"]["episodes"] for s in results["subtasks"])
     if transport == "zenoh":  # three services, three OS processes (each log line has its pid)
         pids = set()
         for name in ("simulator", "learner", "evaluator"):

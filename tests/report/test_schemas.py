@@ -57,8 +57,10 @@ def test_a_malformed_version_3_field_is_named(change: dict[str, Any], says: str)
 @pytest.mark.parametrize(
     ("learner", "evaluator", "says"),
     [
-        ({"snapshot_period": 0}, {"curve_steps": 1000}, "periodic snapshots were off ([learner].snapshot_period = 0)"),
-        ({"snapshot_period": 10_000}, {"curve_steps": 0}, "periodic evaluation was off ([evaluator].curve_steps = 0)"),
+        ({"snapshot_period": 0}, {"curve_steps": 1000},
+         "periodic snapshots were off ([learner].snapshot_period = 0)"),
+        ({"snapshot_period": 10_000}, {"curve_steps": 0},
+         "periodic evaluation was off ([evaluator].curve_steps = 0)"),
         ({"snapshot_period": 10_000}, {"curve_steps": 1000},
          "its 3,000 training steps are fewer than [learner].snapshot_period (10,000)"),
     ],
