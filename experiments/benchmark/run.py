@@ -60,10 +60,12 @@ eval_blocks = 5
 eval_start_offset = 0.005
 eval_start_heading_deg = 10.0
 curve_window = 500
+curve_steps = 1000
 """
 """What every run of the study shares: evaluation in 5 blocks of 1,000 steps, each a new
 episode from a start pose up to 5 mm and 10 degrees off the line, and the training curve in
-windows of 500 steps."""
+windows of 500 steps (``curve_steps`` as it resolved before its default moved: the study takes
+no periodic snapshots, so none is evaluated, and its config.json stays the same)."""
 
 SEARCH: dict[str, list[dict[str, Any]]] = {
     "dqn-ewc": [{"ewc_lambda": v} for v in (10.0, 100.0, 1000.0)],
@@ -89,10 +91,15 @@ def _head(schedule: str) -> str:
     return COMMON.replace("[experiment]\n", f'[experiment]\nschedule = "{schedule}"\n')
 
 
+PINNED_LEARNER: dict[str, Any] = {"snapshot_period": 0}
+"""Learner fields pinned to the values the study's first runs resolved to: no periodic
+snapshots (the learning curve a later default turned on would add evaluations, and a partial run
+would no longer resume under its stored config.json)."""
+
+
 def _learner(overrides: dict[str, Any]) -> str:
-    if not overrides:
-        return ""
-    return "\n[learner]\n" + "".join(f"{k} = {toml_value(v)}\n" for k, v in overrides.items())
+    fields = {**PINNED_LEARNER, **overrides}
+    return "\n[learner]\n" + "".join(f"{k} = {toml_value(v)}\n" for k, v in fields.items())
 
 
 def arm_config(learner: dict[str, Any]) -> str:
@@ -103,7 +110,7 @@ def arm_config(learner: dict[str, Any]) -> str:
 def single_config(setting: str) -> str:
     """The single-task reference of ``setting``: the phase on it alone."""
     name = f"single-{setting}"
-    return _head(name) + _schedule(name, [_subtask(SETTINGS[setting], PHASE_STEPS)])
+    return _head(name) + _learner({}) + _schedule(name, [_subtask(SETTINGS[setting], PHASE_STEPS)])
 
 
 def multitask_config() -> str:
@@ -114,7 +121,7 @@ def multitask_config() -> str:
     mixed = {"mix": list(SETTINGS.values()), "mix_period": MIX_PERIOD}
     phases = [_subtask(mixed, 2 * len(SETTINGS) * PHASE_STEPS)]
     phases += [_subtask(ov, 1) for ov in SETTINGS.values()]
-    return _head("multitask") + _schedule("multitask", phases)
+    return _head("multitask") + _learner({}) + _schedule("multitask", phases)
 
 
 def chosen(arm: str) -> dict[str, Any]:

@@ -33,9 +33,10 @@ class EvaluatorSettings:
     matrix: bool = True
     """Evaluate the untrained and every frozen policy on every sub-task's setting (the task x
     policy matrix behind forgetting and transfer); False: only each sub-task's own policy."""
-    curve_steps: int = 1000
+    curve_steps: int = 500
     """Steps of each learning-curve evaluation (of the learner's periodic snapshots, taken every
-    ``[learner].snapshot_period`` steps); 0 = none."""
+    ``[learner].snapshot_period`` steps); 0 = none. The default, 500 per 10,000 training steps,
+    keeps the curve's cost at about 5% of the training's (docs/CONFIG.md)."""
     record: bool = True
     """Write the Rerun recording (``recordings/*.rrd`` in the run directory)."""
     train_envs: int = 1
@@ -58,6 +59,9 @@ class EvaluatorSettings:
     """Also stream the recording to a Rerun viewer at this gRPC URL (``--rerun-connect`` of
     ``trackshift evaluator`` and ``trackshift up``); not part of the experiment: the results do
     not depend on it, so it is a flag, not a field of the experiment file."""
+    tensorboard: bool = False
+    """Also write ``metrics.csv``'s rows as TensorBoard event files (``tensorboard/`` in the run
+    directory; needs the optional ``tensorboard`` package)."""
 
     def eval_overrides(self) -> dict[str, float]:
         """The world overrides laid over every evaluation env's setting: only those that are
@@ -89,7 +93,7 @@ def resolve(doc: dict[str, Any]) -> EvaluatorSettings:
     matrix = ev.get("matrix", True)
     if not isinstance(matrix, bool):
         raise ConfigError(f"[evaluator].matrix: must be true or false, got {matrix!r}")
-    curve = integer(ev.get("curve_steps", 1000), "[evaluator].curve_steps", 0, MAX_STEPS)
+    curve = integer(ev.get("curve_steps", 500), "[evaluator].curve_steps", 0, MAX_STEPS)
     blocks = integer(ev.get("eval_blocks", 1), "[evaluator].eval_blocks", 1, MAX_STEPS)
     if steps % blocks:
         raise ConfigError.of_field(
@@ -99,10 +103,17 @@ def resolve(doc: dict[str, Any]) -> EvaluatorSettings:
     offset = _number(ev, "eval_start_offset", MAX_START_OFFSET)
     heading = _number(ev, "eval_start_heading_deg", MAX_START_HEADING_DEG)
     window = integer(ev.get("curve_window", 500), "[evaluator].curve_window", 1, MAX_STEPS)
+    tensorboard = ev.get("tensorboard", False)
+    if not isinstance(tensorboard, bool):
+        raise ConfigError(f"[evaluator].tensorboard: must be true or false, got {tensorboard!r}")
+    if tensorboard:
+        from services.evaluator.tensorboard import check_available
+
+        check_available()  # refused before anything starts, not when the evaluator opens it
     return EvaluatorSettings(
         preset, seed, steps, matrix, curve, record, train_envs(doc), schedule_facts(doc),
         eval_blocks=blocks, eval_start_offset=offset, eval_start_heading_deg=heading,
-        curve_window=window,
+        curve_window=window, tensorboard=tensorboard,
     )  # fmt: skip
 
 

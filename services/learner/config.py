@@ -105,8 +105,12 @@ class LearnerConfig:
     torch_threads: int = 1
     """torch intra-op threads, and numpy's BLAS threads alike (1: the machine is shared and
     batch-1 work does not scale)."""
-    snapshot_period: int = 0
-    """Environment steps between periodic policy snapshots (0 = only at sub-task ends)."""
+    snapshot_period: int = 10_000
+    """Environment steps between periodic policy snapshots, each evaluated greedily for
+    ``[evaluator].curve_steps`` steps: the learning curve (0 = only at sub-task ends). With the
+    default 500 curve steps the curve's evaluations are 5% of the training steps, each no
+    dearer than a training step (no update): at most about 5% of the training's cost
+    (docs/CONFIG.md)."""
     checkpoint_period: int = 10_000
     """Environment steps between checkpoints of the whole learner state (0 = off)."""
     act_first: bool = False
