@@ -84,7 +84,8 @@ class FrameStack:
         """uint8 (5, 100) luma of a uint8 (5, 100, 3) RGB image."""
         rgb = image.astype(np.uint16)
         y = rgb[..., 0] * 77 + rgb[..., 1] * 150 + rgb[..., 2] * 29 + 128
-        return (y >> 8).astype(np.uint8)
+        luma: np.ndarray = (y >> 8).astype(np.uint8)
+        return luma
 
     def reset(self, obs: Observation) -> None:
         """Start an episode: every slot holds the first frame."""
