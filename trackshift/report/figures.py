@@ -41,7 +41,7 @@ from protocol.actions import (
     ActionGroup,
     action_label,
 )
-from protocol.messages import IMAGE_WIDTH
+from protocol.deviation import normalised_deviation
 from trackshift.report.benchmark import is_multitask
 from trackshift.report.intervals import performance_profile, profile_band
 from trackshift.report.runs import Run
@@ -333,11 +333,11 @@ def draw_deviation(run: Run) -> Figure | str:
     cols = sorted({t.setting_index for t in run.traces})
     fig = new_figure(min(WIDTH_IN, 2.5 * len(cols) + 1.2), 1.25 * len(rows) + 1.2)
     axes = fig.subplots(len(rows), len(cols), squeeze=False, sharex=True, sharey=True)
-    half = IMAGE_WIDTH / 2
     labels = {i: s["track"] for i, s in enumerate(run.subtasks)}
     for t in run.traces:
         ax = axes[rows.index(t.after_subtask)][cols.index(t.setting_index)]
-        dev = np.array([np.nan if d is None else (d - half) / half for d in t.deviation])
+        norm = (normalised_deviation(d) for d in t.deviation)
+        dev = np.array([np.nan if e is None else e for e in norm])
         ax.plot(np.arange(dev.size), dev, linewidth=0.8, color="#4e79a7")
         lost = np.flatnonzero(np.isnan(dev))
         if lost.size:
