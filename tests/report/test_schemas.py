@@ -76,3 +76,25 @@ def test_a_run_without_a_learning_curve_is_told_why_not_its_schema(
                                                      "evaluator": evaluator}))  # fmt: skip
     (run,), _ = load_runs([run_dir])
     assert run.notes == [f"no learning curve: {says}"]
+
+
+def test_the_learning_curve_figure_says_why_no_run_has_one(tmp_path: Path) -> None:
+    from trackshift.report.figures import draw_learning_curve
+    from trackshift.report.tables import group_runs
+
+    runs = []
+    for seed, schema in ((1, 1), (2, 3)):
+        doc = results_doc("dqn-er", seed, [3, 2, 1], [4, 3, 2], schema=schema, matrix=MATRIX)
+        doc["learning_curve"] = []
+        run_dir = write_run(tmp_path / f"seed{seed}", doc)
+        config = json.loads((run_dir / "config.json").read_text())
+        config["learner"] = {"snapshot_period": 0}
+        (run_dir / "config.json").write_text(json.dumps(config))
+        runs += load_runs([run_dir])[0]
+    (group,) = group_runs(runs)
+    said = draw_learning_curve(group)
+    assert isinstance(said, str)
+    assert said.endswith(
+        "no run holds a learning curve: periodic snapshots were off "
+        "([learner].snapshot_period = 0); schema /1 has none"
+    )

@@ -44,7 +44,7 @@ from protocol.actions import (
 from protocol.deviation import normalised_deviation
 from trackshift.report.benchmark import is_multitask
 from trackshift.report.intervals import performance_profile, profile_band
-from trackshift.report.runs import Run
+from trackshift.report.runs import Run, no_curve_reason
 from trackshift.report.tables import (
     Group,
     matrix_row_label,
@@ -503,14 +503,20 @@ def _curve_xy(run: Run) -> tuple[np.ndarray, np.ndarray]:
     return x, y
 
 
+def _no_curve(run: Run) -> str:
+    if run.schema_version < 2:
+        return "schema /1 has none"
+    return no_curve_reason(run)
+
+
 @_styled
 def draw_learning_curve(group: Group) -> Figure | str:
     """Reward per step of periodic greedy evaluations on the current sub-task, per run."""
     runs = [r for r in group.runs if r.learning_curve]
     if not runs:
-        return (
-            f"learning curves of {group.label}: no run holds a learning curve (schema /1, "
-            "or periodic evaluation was off)"
+        reasons = sorted({_no_curve(r) for r in group.runs})
+        return f"learning curves of {group.label}: no run holds a learning curve: " + "; ".join(
+            reasons
         )
     fig = new_figure(WIDTH_IN, 3.6)
     ax = fig.add_subplot()
