@@ -7,8 +7,12 @@
 #   report; the numbers quoted beside the figures come from SWEEP/report/tables.md.
 # - docs/figures/paper-scale/{score,matrix,actions}_*.png: the report of one committed run of
 #   results/paper-scale/ (results.json and episodes.csv are all these figures read).
-# deviation_dqn-er-s1.png is not redrawn: it needs the run's traces/, which are not committed
-# (only a rerun of dqn-er seed 1 at the paper scale, about an hour, makes them again).
+# deviation_dqn-er-s1.png is not redrawn here: it needs a run's traces/, which are not committed.
+# It comes from a rerun of dqn-er seed 1 at the paper scale (about an hour beside other jobs on 2 cores):
+#     trackshift up --transport inproc --preset dqn-er --seed 1 \
+#       --config experiments/paper-scale/dqn-er.toml --set learner.snapshot_period=0 \
+#       --set evaluator.curve_steps=1000 --out RUN --quiet
+#     trackshift report RUN --out REPORT   # REPORT/figures/dqn-er/deviation_dqn-er-s1-*.png
 # PYTHON (default .venv/bin/python) runs trackshift.
 set -euo pipefail
 PY="${PYTHON:-.venv/bin/python}"
