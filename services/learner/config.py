@@ -17,10 +17,12 @@ from services.learner.epsilon import SCHEDULES
 from services.policy.observation import MAX_FRAME_STACK
 
 if TYPE_CHECKING:
+    from services.learner.detectors.base import Detector
     from services.learner.strategies.base import Strategy
 
 QTABLE_UPDATES = ("watkins", "speedy")
 SPEEDY_ALPHAS = ("constant", "azar")
+BOUNDARIES = ("announced", "detected", "none")
 
 
 INT_RANGES: dict[str, tuple[int, int]] = {
@@ -119,11 +121,26 @@ class LearnerConfig:
     step and the two network hops. The action is then chosen with the weights (Q-table) and
     epsilon from before that transition's update: one update of staleness in acting, as Ape-X
     style actors have. False (the default) is the paper's order: learn, then act."""
+    boundaries: str = "announced"
+    """What drives the agent's sub-task hooks (the epsilon reset, the method's
+    ``on_subtask_start`` / ``on_subtask_end``, its memory partitions): "announced" (the frames'
+    sub-task fields, as the paper), "detected" (``detector`` on the learner's own stream of
+    rewards, losses and images; the task index counts its detections) or "none" (the hooks run
+    once, for task 0, at the start). The "subtask_end" snapshots the evaluator scores are taken
+    at the true sub-task ends in every mode (docs/METHODS.md, "Task-free boundaries")."""
+    detector: str = "page-hinkley"
+    """With ``boundaries = "detected"``: the shift detector, a key of
+    ``detectors.DETECTORS``: "page-hinkley", "ks-image" or "wasserstein". Its own settings are
+    flat keys beside these fields (``ph_*``, ``ks_*``, ``wd_*``)."""
     method_settings: dict[str, Any] = dataclasses.field(default_factory=dict)
     """The settings ``method``'s strategy declares in its ``settings`` dataclass (e.g. EWC's
     ``ewc_lambda``), by name; one absent takes its default. They are flat keys beside the fields
     above in a mapping, TOML and :meth:`to_dict`; :meth:`from_mapping` fills in every default, so
     that a config built by it lists them all."""
+    detector_settings: dict[str, Any] = dataclasses.field(default_factory=dict)
+    """The settings ``detector`` declares in its ``settings`` dataclass (e.g. Page-Hinkley's
+    ``ph_threshold``), by name, held and listed as :attr:`method_settings` are; empty unless
+    ``boundaries`` is "detected"."""
 
     @classmethod
     def from_mapping(
@@ -146,6 +163,12 @@ class LearnerConfig:
                 values[key] = _coerce(key, known[key], value)
             else:
                 others[str(key)] = value
+        detector_keys, others = _split_detector_settings(
+            values["boundaries"], values["detector"], others
+        )
+        values["detector_settings"] = _detector_settings(
+            values["boundaries"], values["detector"], detector_keys, start
+        )
         values["method_settings"] = _method_settings(
             values["algorithm"], values["method"], others, start.method_settings
         )
@@ -157,7 +180,8 @@ class LearnerConfig:
         """The config as a plain flat dict (JSON-able): the fields, then the method's settings."""
         values = dataclasses.asdict(self)
         settings = values.pop("method_settings")
-        return {**values, **settings}
+        detector = values.pop("detector_settings")
+        return {**values, **detector, **settings}
 
     def replace(self, **changes: Any) -> LearnerConfig:
         """A validated copy with ``changes`` applied (same checks as :meth:`from_mapping`)."""
@@ -188,6 +212,18 @@ class LearnerConfig:
             raise ConfigError.of_field("huber_delta", f"must be > 0, got {self.huber_delta}")
         for name, (low, high) in INT_RANGES.items():
             check_int(name, getattr(self, name), low, high)
+        _choice("boundaries", self.boundaries, BOUNDARIES)
+        _choice("detector", self.detector, _detectors())
+        detector = _detectors()[self.detector]
+        if self.detector_settings and self.boundaries != "detected":
+            raise ConfigError.of_field(
+                next(iter(self.detector_settings)),
+                "a detector setting, used only with boundaries = 'detected'",
+            )
+        for key in self.detector_settings:
+            if key not in _declared(detector.settings):
+                raise ConfigError.of_field(key, f"not a setting of detector {self.detector!r}")
+        detector.check_config(self.detector_settings)
         if not isinstance(self.act_first, bool):
             raise ConfigError.of_field(
                 "act_first", f"must be true or false, got {self.act_first!r}"
@@ -224,9 +260,73 @@ def _strategies() -> Mapping[str, type[Strategy]]:
     return STRATEGIES
 
 
+def _detectors() -> Mapping[str, type[Detector]]:
+    """The detector registry (numpy only: cheap to import)."""
+    from services.learner.detectors import DETECTORS
+
+    return DETECTORS
+
+
+def _declared(settings: type[Any] | None) -> list[str]:
+    """The field names of a settings dataclass (none for None)."""
+    return [] if settings is None else [f.name for f in fields(settings)]
+
+
 def _field_types() -> dict[str, Any]:
     """Field name -> annotation of the fields a mapping sets directly."""
-    return {f.name: f.type for f in fields(LearnerConfig) if f.name != "method_settings"}
+    nested = ("method_settings", "detector_settings")
+    return {f.name: f.type for f in fields(LearnerConfig) if f.name not in nested}
+
+
+def _split_detector_settings(
+    boundaries: Any, detector: Any, given: Mapping[str, Any]
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """``given`` split into the keys of ``detector``'s settings and the rest (the method's).
+
+    :raises ConfigError: for a key another detector declares, or any detector's key when
+        nothing is detected, naming it.
+    """
+    detectors = _detectors()
+    mine = _declared(detectors[detector].settings) if detector in detectors else []
+    owners = {key: name for name, d in detectors.items() for key in _declared(d.settings)}
+    ours: dict[str, Any] = {}
+    rest: dict[str, Any] = {}
+    for key, value in given.items():
+        if key in owners and boundaries != "detected":
+            raise ConfigError.of_field(
+                key, f"a setting of detector {owners[key]!r}, used only with boundaries = "
+                f"'detected' (boundaries is {boundaries!r})",
+            )
+        if key in mine:
+            ours[key] = value
+        elif key in owners:
+            raise ConfigError.of_field(
+                key, f"a setting of detector {owners[key]!r}, not of {detector!r}"
+            )
+        else:
+            rest[key] = value
+    return ours, rest
+
+
+def _detector_settings(
+    boundaries: Any, detector: Any, given: Mapping[str, Any], base: LearnerConfig
+) -> dict[str, Any]:
+    """The settings of ``detector`` when boundaries are detected (else none, so that the
+    announced runs' configs list what they did before): each from ``given``, else ``base`` (when
+    it names the same detector), else its default."""
+    detectors = _detectors()
+    if boundaries != "detected" or detector not in detectors:
+        return {}  # (validate() names an unknown detector)
+    inherited = base.detector_settings if base.detector == detector else {}
+    out: dict[str, Any] = {}
+    for f in fields(detectors[detector].settings) if detectors[detector].settings else ():
+        if f.name in given:
+            out[f.name] = _coerce(f.name, f.type, given[f.name])
+        elif f.name in inherited:
+            out[f.name] = inherited[f.name]
+        else:
+            out[f.name] = f.default
+    return out
 
 
 def _method_settings(

@@ -141,7 +141,9 @@ def test_method_settings_are_flat_keys_that_round_trip():
     # leaving the method drops its settings; existing configs' dicts carry no extra key
     assert config.replace(method="er").to_dict() == get_preset("dqn-er").to_dict()
     assert set(get_preset("dqn-er").to_dict()) == {
-        f for f in LearnerConfig.__dataclass_fields__ if f != "method_settings"
+        f
+        for f in LearnerConfig.__dataclass_fields__
+        if f not in ("method_settings", "detector_settings")
     }
 
 
