@@ -534,11 +534,15 @@ class LearnerStats(Message):
     :param updates: gradient/table updates so far.
     :param recent_returns: returns of the latest finished episodes.
     :param rejected: rejected messages so far, per reason.
+    :param detections: with ``boundaries = "detected"``, the steps at which the learner detected
+        a sub-task shift (the latest 1,000, increasing), else empty; None from a sender that
+        predates the field (optional on the wire).
     """
 
     SCHEMA: ClassVar[str] = "trackshift.learner_stats"
     VERSION: ClassVar[int] = 1
     MAX_BYTES: ClassVar[int] = 256 * 1024
+    OPTIONAL: ClassVar[frozenset[str]] = frozenset({"detections"})
 
     step: int
     subtask: int
@@ -549,6 +553,7 @@ class LearnerStats(Message):
     updates: int
     recent_returns: list[float]
     rejected: dict[str, int]
+    detections: list[int] | None = None
 
     def __post_init__(self) -> None:
         _int("step", self.step)
@@ -565,6 +570,13 @@ class LearnerStats(Message):
             if type(key) is not str:
                 raise _bad("rejected", "keys must be str")
             _int("rejected", count)
+        if self.detections is not None:
+            if type(self.detections) is not list or len(self.detections) > 1000:
+                raise _bad("detections", "expected a list of at most 1000 steps")
+            for step in self.detections:
+                _int("detections", step)
+            if any(a >= b for a, b in zip(self.detections, self.detections[1:])):
+                raise _bad("detections", "steps must increase")
 
 
 @dataclass(frozen=True)

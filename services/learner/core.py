@@ -20,6 +20,12 @@ follows the sub-task's last update. The observed transition's action is the one 
 the simulator applied (``Frame.applied_action``; on the realtime clock a held one when our
 command came too late).
 
+The agent's sub-task hooks follow ``boundaries``: the frames' sub-task fields ("announced"), a
+shift detector fed each learned step's reward, loss and image luma ("detected": the agent's task
+index counts the detections, kept with their steps in the checkpoint and the stats), or nothing
+after task 0's start ("none"). The "subtask_end" snapshots stay at the frames' true sub-task ends
+in every mode: they are what the evaluator scores.
+
 With one env the driver checkpoints at the simulator's checkpoint steps and asks for a replay
 when frames are missing; with several it does neither (the simulator cannot regenerate their
 frames) and a restarted learner starts again.
@@ -52,10 +58,14 @@ from services.common.ordering import InOrder
 from services.common.peers import Emit, Peers
 from services.common.runtime import write_service_stats
 from services.learner.agents import make_agent
+from services.learner.detectors import Detector, StepSignal, make_detector, mean_luma
 from services.learner.settings import LearnerSettings
 from services.policy.observation import Observation
 
 NEED_FIRST, NEED_STEP, READY = "first", "step", "ready"
+MAX_STATS_DETECTIONS = 1000
+"""Detections a ``LearnerStats`` message carries (the latest): a detector that fires far too
+often must not outgrow the message; ``stats/learner.json`` lists them all."""
 
 
 @dataclass
@@ -139,6 +149,19 @@ class LearnerCore:
         self.done = False
         self.next_periodic = self._periodic_after(0)
         """The step at which the next periodic snapshot is due (0: none are taken)."""
+        config = settings.config
+        self.boundaries = config.boundaries
+        self.detector: Detector | None = (
+            make_detector(config.detector, config.detector_settings)
+            if self.boundaries == "detected"
+            else None
+        )
+        self.task = -1
+        """The agent's task index, as its hooks were told (announced: the frames' sub-task)."""
+        self.detections: list[int] = []
+        """The steps (``step`` after the transition) at which the detector fired."""
+        self.signals: deque[tuple[int, float, float]] = deque()
+        """(step, reward, luma) of the observed transitions not yet learned from (detected)."""
 
     @property
     def single(self) -> bool:
@@ -182,6 +205,7 @@ class LearnerCore:
             steps=self.step,
             updates=self.agent.updates,
             held_actions=self.held_actions,
+            boundaries=self.boundaries_stats(),
             **order_stats,
         )
 
@@ -265,6 +289,8 @@ class LearnerCore:
             self.agent.observe(action, frame.reward, obs, frame.terminated, frame.truncated)
             self.unlearned += 1
             self.step += 1
+            if self.detector is not None:
+                self.signals.append((self.step, frame.reward, mean_luma(frame.image)))
             env.episode_return += frame.reward
             if not later:
                 self._learn()
@@ -278,7 +304,8 @@ class LearnerCore:
                 ended = [i for i, e in enumerate(ends) if e]
                 self.log.error("round at step %d: only envs %s ended sub-task %d", self.step,
                                ended, frames[0].subtask)  # fmt: skip
-            self.agent.on_subtask_end(frames[0].subtask)
+            if self.boundaries == "announced":
+                self.agent.on_subtask_end(frames[0].subtask)
             self._snapshot("subtask_end")
             self._checkpoint()
         if all(frame.final for frame in frames):
@@ -297,7 +324,12 @@ class LearnerCore:
             env.state_seq, env.restart = frame.seq, False
             if frame.subtask != self.subtask:
                 self.subtask = frame.subtask
-                self.agent.on_subtask_start(frame.subtask)
+                if self.boundaries == "announced":
+                    self.task = frame.subtask
+                    self.agent.on_subtask_start(frame.subtask)
+                elif self.task < 0:  # detected or none: task 0 starts with the stream
+                    self.task = 0
+                    self.agent.on_subtask_start(0)
             self.agent.use_env(index)
             self.agent.reset(Observation(frame.image, frame.deviation))
             env.episode_return = 0.0
@@ -328,11 +360,29 @@ class LearnerCore:
         loss = metrics.get("loss")
         if loss is not None:
             self.last_loss = float(loss)
+        if self.detector is not None:
+            self._detect(metrics)
         if not self.unlearned and self.next_periodic and self.step >= self.next_periodic:
             # Right after the update that reached the period, before any checkpoint of that
             # step: a resumed learner has then always taken the snapshots up to its step.
             self.next_periodic = self._periodic_after(self.step)
             self._snapshot("periodic")
+
+    def _detect(self, metrics: dict[str, float]) -> None:
+        """Feed the detector the transition just learned from; on a detection end the agent's
+        task and start the next (mid-episode: the detector knows no episodes)."""
+        assert self.detector is not None
+        step, reward, luma = self.signals.popleft()
+        loss = metrics.get("loss")
+        if loss is None and "td_error" in metrics:  # a Q-table's: its size is the loss
+            loss = abs(metrics["td_error"])
+        signal = StepSignal(reward, None if loss is None else float(loss), luma)
+        if self.detector.update(signal):
+            self.detections.append(step)
+            self.log.info("shift detected at step %d: task %d begins", step, self.task + 1)
+            self.agent.on_subtask_end(self.task)
+            self.task += 1
+            self.agent.on_subtask_start(self.task)
 
     def _periodic_after(self, step: int) -> int:
         """The first multiple of ``snapshot_period`` after ``step``; 0 when the period is 0."""
@@ -408,7 +458,20 @@ class LearnerCore:
             updates=self.agent.updates,
             recent_returns=list(self.recent_returns),
             rejected=self.rejects.as_dict(),
+            detections=self.detections[-MAX_STATS_DETECTIONS:],
         )
+
+    def boundaries_stats(self) -> dict[str, Any]:
+        """What drove the agent's hooks, for ``stats/learner.json``: the mode, the detector, the
+        agent's task index, and every detection's step (with the signals it refused)."""
+        d = self.detector
+        return {
+            "mode": self.boundaries,
+            "detector": None if d is None else d.name,
+            "task": self.task,
+            "detected_steps": list(self.detections),
+            "rejected_signals": 0 if d is None else d.rejected,
+        }
 
     # -- snapshots and checkpoints ------------------------------------------------------------
     def _snapshot(self, reason: AnnounceReason) -> None:
@@ -451,6 +514,11 @@ class LearnerCore:
         driver["episode_return"] = env.episode_return
         c = env.command
         driver["command"] = None if c is None else [c.frame_seq, c.action, c.policy_version]
+        driver["boundaries"] = {
+            "task": self.task,
+            "detections": list(self.detections),
+            "detector": None if self.detector is None else self.detector.state_dict(),
+        }
         state = {"run": self._fingerprint(), "driver": driver, "agent": self.agent.state_dict()}
         statefile.save(self.run_dir / statefile.LEARNER_FILE, "learner", state)
 
@@ -496,6 +564,7 @@ class LearnerCore:
             episode_return = expect(driver["episode_return"], float, "driver.episode_return")
             raw = expect(driver["command"], (list, type(None)), "driver.command")
             command = None if raw is None else Command.of(self.envs[0].env_id, *raw)
+            task, detections, detector = self._boundaries_of(driver)
         except statefile.RESTORE_ERRORS as exc:
             raise statefile.refuse(label, f"not a learner checkpoint ({exc})") from None
         if state["run"] != self._fingerprint():
@@ -507,6 +576,9 @@ class LearnerCore:
             raise statefile.refuse(label, f"does not match this learner ({exc!r})") from None
         for name, value in values.items():
             setattr(self, name, value)
+        self.task, self.detections = task, detections
+        if self.detector is not None and detector is not None:
+            self.detector.load_state_dict(detector)
         self.next_periodic = self._periodic_after(self.step)
         self.recent_returns.clear()
         self.recent_returns.extend(returns)
@@ -516,6 +588,32 @@ class LearnerCore:
         # Acted on frame last_seq (its answer is due) or ended an episode there (a first frame).
         env.need = NEED_STEP if command is not None else NEED_FIRST
         env.state_seq = self.last_seq
+
+
+    def _boundaries_of(self, driver: dict[str, Any]) -> tuple[int, list[int], Any]:
+        """The task index, detections and detector state of a checkpoint's driver (a
+        checkpoint from before them: task = the sub-task, none detected; its agent's config
+        then tells whether it may be resumed).
+
+        :raises ValueError: malformed, or a detector's state missing where one detects.
+        """
+        expect = statefile.expect
+        raw = driver.get("boundaries")
+        if raw is None:
+            return expect(driver.get("subtask"), int, "driver.subtask"), [], None
+        b = statefile.expect_dict(raw, ("task", "detections", "detector"), "driver.boundaries")
+        task = expect(b["task"], int, "driver.boundaries.task")
+        detections = expect(b["detections"], list, "driver.boundaries.detections")
+        for d in detections:
+            expect(d, int, "driver.boundaries.detections[]")
+        detector = expect(b["detector"], (dict, type(None)), "driver.boundaries.detector")
+        if detector is None and self.detector is not None:
+            raise ValueError("driver.boundaries.detector: none saved, and this learner detects")
+        if detector is not None and self.detector is not None:  # checked now: a bad state refuses the file, not the run
+            probe = make_detector(self.settings.config.detector,
+                                  self.settings.config.detector_settings)  # fmt: skip
+            probe.load_state_dict(detector)
+        return task, list(detections), detector
 
 
 def announcement_of(snap: PolicySnapshot) -> PolicyAnnounce:

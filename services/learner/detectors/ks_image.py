@@ -67,11 +67,11 @@ class KSImageSettings:
 
     ks_window: int = 200
     """Samples per window."""
-    ks_thin: int = 10
+    ks_thin: int = 25
     """Steps per kept sample."""
-    ks_stride: int = 20
+    ks_stride: int = 10
     """Kept samples between two tests."""
-    ks_alpha: float = 1e-8
+    ks_alpha: float = 1e-10
     """The p-value below which a shift is detected (chosen on the calibration streams)."""
 
 

@@ -2,10 +2,12 @@
 inspection schemes"; Hinkley 1971, "Inference about the change-point from cumulative sum tests").
 
 The stream (the reward by default) is averaged over blocks of ``ph_block`` steps, which tames
-the step-to-step correlation of an RL stream; the first ``ph_warmup`` steps after the start and
-after each detection estimate the blocks' mean m and standard deviation s (no test meanwhile:
-the warm-up is also the minimum gap between two detections). After it each block mean x gives
-z = (x - m) / s and the sums
+the step-to-step correlation of an RL stream. Every block mean x since the start or the last
+detection enters the running mean m and standard deviation s (Welford's), as in Page-Hinkley the
+mean is that of all the samples so far, which follows a learning agent's slow rise; after the
+first ``ph_warmup`` steps (no test meanwhile: the warm-up is also the minimum gap between two
+detections) each block mean gives z = (x - m) / s, with m and s from the blocks before it, and
+the sums
 
     g_down <- max(0, g_down - z - delta),    g_up <- max(0, g_up + z - delta)
 
@@ -50,11 +52,11 @@ class PageHinkleySettings:
     ph_block: int = 100
     """Steps averaged into one test sample."""
     ph_warmup: int = 5_000
-    """Steps after the start and after each detection that estimate the reference (and during
-    which nothing is detected)."""
+    """Steps after the start and after each detection during which nothing is detected (the
+    running mean and spread settle)."""
     ph_delta: float = 0.5
     """The drift allowance, in reference standard deviations of a block mean."""
-    ph_threshold: float = 25.0
+    ph_threshold: float = 5.0
     """The cumulative sum, in reference standard deviations, that signals a shift (chosen on
     the calibration streams of docs/METHODS.md)."""
 
@@ -100,7 +102,7 @@ class PageHinkley(Detector):
         self.ref_n = 0
         self.ref_mean = 0.0
         self.ref_m2 = 0.0
-        """Welford's running mean and sum of squared deviations of the warm-up's block means."""
+        """Welford's running mean and sum of squared deviations of the block means so far."""
         self.g_down = 0.0
         self.g_up = 0.0
 
@@ -116,23 +118,24 @@ class PageHinkley(Detector):
             return False
         mean = self.block_sum / self.block_n
         self.block_sum, self.block_n = 0.0, 0
-        if self.since <= self.s.ph_warmup:
-            self.ref_n += 1
-            d = mean - self.ref_mean
-            self.ref_mean += d / self.ref_n
-            self.ref_m2 += d * (mean - self.ref_mean)
-            return False
-        scale = max(math.sqrt(self.ref_m2 / max(self.ref_n - 1, 1)), MIN_SCALE)
-        z = (mean - self.ref_mean) / scale
-        self.g_down = max(0.0, self.g_down - z - self.s.ph_delta)
-        self.g_up = max(0.0, self.g_up + z - self.s.ph_delta)
-        direction = self.s.ph_direction
-        fired = (direction != "up" and self.g_down > self.s.ph_threshold) or (
-            direction != "down" and self.g_up > self.s.ph_threshold
-        )
+        fired = False
+        if self.since > self.s.ph_warmup:
+            scale = max(math.sqrt(self.ref_m2 / max(self.ref_n - 1, 1)), MIN_SCALE)
+            z = (mean - self.ref_mean) / scale
+            self.g_down = max(0.0, self.g_down - z - self.s.ph_delta)
+            self.g_up = max(0.0, self.g_up + z - self.s.ph_delta)
+            direction = self.s.ph_direction
+            fired = (direction != "up" and self.g_down > self.s.ph_threshold) or (
+                direction != "down" and self.g_up > self.s.ph_threshold
+            )
         if fired:
             self._restart()
-        return fired
+            return True
+        self.ref_n += 1
+        d = mean - self.ref_mean
+        self.ref_mean += d / self.ref_n
+        self.ref_m2 += d * (mean - self.ref_mean)
+        return False
 
     def state_dict(self) -> dict[str, Any]:
         return {

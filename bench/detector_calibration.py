@@ -1,0 +1,112 @@
+"""Calibration (not a test): the shift detectors' defaults against a synthetic revisit-like
+stream. Prints one JSON object per (detector, setting): the detection delays and false alarms.
+
+The stream imitates what the learner sees over a revisit schedule A B A B (``--steps`` per
+sub-task): per sub-task a context sets the image's mean luma (the track's look) and the reward's
+level; at every switch the reward falls by ``--drop`` (the policy of the last context does badly
+on the new one) and recovers exponentially as the agent learns (time constant ``--tau``). Both
+carry AR(1) noise (the step-to-step correlation of a line-follower's frames). The thresholds of
+``services/learner/detectors`` were chosen here, on seeds 100-104 (the tests use other streams):
+the smallest threshold of the sweep with no false alarm on any seed, then one step of the sweep
+further as a margin for streams noisier than this one (docs/METHODS.md, "Task-free
+boundaries").
+
+    .venv/bin/python bench/detector_calibration.py                  # the defaults
+    .venv/bin/python bench/detector_calibration.py --sweep          # the sweep the defaults came from
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from services.learner.detectors import StepSignal, make_detector
+
+LUMA = (120.0, 128.0)
+"""Mean luma of contexts A and B (a track's look; 255 = white)."""
+REWARD = (0.25, 0.2)
+"""Reward level of contexts A and B once learned."""
+
+
+def ar1(rng: np.random.Generator, n: int, phi: float, sd: float) -> np.ndarray:
+    """An AR(1) series of marginal standard deviation ``sd``."""
+    e = rng.normal(0.0, sd * np.sqrt(1 - phi * phi), n)
+    out = np.empty(n)
+    x = rng.normal(0.0, sd)
+    for i in range(n):
+        x = phi * x + e[i]
+        out[i] = x
+    return out
+
+
+def calibration_stream(
+    seed: int, steps: int = 30_000, drop: float = 0.3, tau: float = 3_000.0
+) -> tuple[list[StepSignal], list[int]]:
+    """The revisit-like stream A B A B and its true change steps (1-based steps, as the
+    learner's ``step`` after a transition)."""
+    rng = np.random.default_rng(seed)
+    contexts = (0, 1, 0, 1)
+    n = steps * len(contexts)
+    t = np.arange(n) % steps
+    ctx = np.repeat(contexts, steps)
+    level = np.asarray(REWARD)[ctx] - drop * np.exp(-t / tau)
+    reward = level + ar1(rng, n, 0.9, 0.3)
+    luma = np.asarray(LUMA)[ctx] + ar1(rng, n, 0.98, 4.0)
+    loss = np.abs(ar1(rng, n, 0.5, 0.05)) + 0.1 * np.exp(-t / tau)
+    signals = [StepSignal(float(r), float(ls), float(lu)) for r, ls, lu in zip(reward, loss, luma)]
+    return signals, [k * steps + 1 for k in range(1, len(contexts))]
+
+
+def score(detected: list[int], true: list[int], horizon: int) -> dict[str, Any]:
+    """Each true shift's delay (the first detection at or after it and before the next, within
+    ``horizon`` steps; None: missed), and the other detections (false alarms)."""
+    delays: list[int | None] = []
+    used: set[int] = set()
+    for i, s in enumerate(true):
+        end = min(true[i + 1] if i + 1 < len(true) else 10**18, s + horizon)
+        hit = next((d for d in detected if s <= d < end), None)
+        delays.append(None if hit is None else hit - s)
+        if hit is not None:
+            used.add(hit)
+    return {"delays": delays, "false_alarms": len([d for d in detected if d not in used])}
+
+
+def run(name: str, values: dict[str, Any], seeds: list[int], steps: int) -> dict[str, Any]:
+    out: dict[str, Any] = {"detector": name, **values, "seeds": []}
+    for seed in seeds:
+        signals, true = calibration_stream(seed, steps)
+        d = make_detector(name, values)
+        detected = [i + 1 for i, s in enumerate(signals) if d.update(s)]
+        out["seeds"].append({"seed": seed, **score(detected, true, steps)})
+    return out
+
+
+SWEEP: dict[str, tuple[str, list[float]]] = {
+    "page-hinkley": ("ph_threshold", [2, 3, 4, 5, 6, 8, 10, 15, 20]),
+    "ks-image": ("ks_alpha", [1e-6, 1e-8, 1e-10, 1e-12]),
+    "wasserstein": ("wd_threshold", [0.5, 0.75, 1.0, 1.25, 1.5, 2.0]),
+}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", type=int, nargs="+", default=[100, 101, 102, 103, 104])
+    parser.add_argument("--steps", type=int, default=30_000, help="steps per sub-task")
+    parser.add_argument("--sweep", action="store_true", help="sweep each detector's threshold")
+    args = parser.parse_args(argv)
+    for name, (key, values) in SWEEP.items():
+        for value in values if args.sweep else [None]:
+            settings = {} if value is None else {key: value}
+            print(json.dumps(run(name, settings, args.seeds, args.steps)), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
