@@ -6,8 +6,9 @@ sub-task): per sub-task a context sets the image's mean luma (the track's look) 
 level; at every switch the reward falls by ``--drop`` (the policy of the last context does badly
 on the new one) and recovers exponentially as the agent learns (time constant ``--tau``). Both
 carry AR(1) noise (the step-to-step correlation of a line-follower's frames). The thresholds of
-``services/learner/detectors`` were chosen here, on seeds 100-104 (the tests use other streams):
-the smallest threshold of the sweep with no false alarm on any seed, then one step of the sweep
+``services/learner/detectors`` were chosen here, on seeds 100-104 (the tests use other streams),
+each with a stationary stream of ``--null-steps`` (one context, seed + 1000): the smallest
+threshold of the sweep with no false alarm on any of them, then one step of the sweep
 further as a margin for streams noisier than this one (docs/METHODS.md, "Task-free
 boundaries").
 
@@ -47,12 +48,16 @@ def ar1(rng: np.random.Generator, n: int, phi: float, sd: float) -> np.ndarray:
 
 
 def calibration_stream(
-    seed: int, steps: int = 30_000, drop: float = 0.3, tau: float = 3_000.0
+    seed: int,
+    steps: int = 30_000,
+    drop: float = 0.3,
+    tau: float = 3_000.0,
+    contexts: tuple[int, ...] = (0, 1, 0, 1),
 ) -> tuple[list[StepSignal], list[int]]:
-    """The revisit-like stream A B A B and its true change steps (1-based steps, as the
-    learner's ``step`` after a transition)."""
+    """The revisit-like stream (A B A B by default) and its true change steps (1-based steps,
+    as the learner's ``step`` after a transition); one context: a stationary stream after the
+    first sub-task's recovery."""
     rng = np.random.default_rng(seed)
-    contexts = (0, 1, 0, 1)
     n = steps * len(contexts)
     t = np.arange(n) % steps
     ctx = np.repeat(contexts, steps)
@@ -78,20 +83,29 @@ def score(detected: list[int], true: list[int], horizon: int) -> dict[str, Any]:
     return {"delays": delays, "false_alarms": len([d for d in detected if d not in used])}
 
 
-def run(name: str, values: dict[str, Any], seeds: list[int], steps: int) -> dict[str, Any]:
+def run(
+    name: str, values: dict[str, Any], seeds: list[int], steps: int, null_steps: int
+) -> dict[str, Any]:
+    """Per seed: the delays and false alarms on the switching stream, and the false alarms on a
+    stationary one of ``null_steps`` (seed + 1000)."""
     out: dict[str, Any] = {"detector": name, **values, "seeds": []}
     for seed in seeds:
         signals, true = calibration_stream(seed, steps)
         d = make_detector(name, values)
         detected = [i + 1 for i, s in enumerate(signals) if d.update(s)]
-        out["seeds"].append({"seed": seed, **score(detected, true, steps)})
+        row = {"seed": seed, **score(detected, true, steps)}
+        if null_steps:
+            null, _ = calibration_stream(seed + 1000, null_steps, contexts=(0,))
+            d = make_detector(name, values)
+            row["stationary_false_alarms"] = sum(d.update(s) for s in null)
+        out["seeds"].append(row)
     return out
 
 
 SWEEP: dict[str, tuple[str, list[float]]] = {
-    "page-hinkley": ("ph_threshold", [2, 3, 4, 5, 6, 8, 10, 15, 20]),
-    "ks-image": ("ks_alpha", [1e-6, 1e-8, 1e-10, 1e-12]),
-    "wasserstein": ("wd_threshold", [0.5, 0.75, 1.0, 1.25, 1.5, 2.0]),
+    "page-hinkley": ("ph_threshold", [4, 5, 6, 8, 10, 12, 15, 20]),
+    "ks-image": ("ks_alpha", [1e-6, 1e-8, 1e-10, 1e-12, 1e-14]),
+    "wasserstein": ("wd_threshold", [0.75, 1.0, 1.25, 1.5, 2.0]),
 }
 
 
@@ -99,12 +113,15 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, nargs="+", default=[100, 101, 102, 103, 104])
     parser.add_argument("--steps", type=int, default=30_000, help="steps per sub-task")
+    parser.add_argument("--null-steps", type=int, default=500_000,
+                        help="steps of the stationary stream per seed (0: none)")  # fmt: skip
     parser.add_argument("--sweep", action="store_true", help="sweep each detector's threshold")
     args = parser.parse_args(argv)
     for name, (key, values) in SWEEP.items():
         for value in values if args.sweep else [None]:
             settings = {} if value is None else {key: value}
-            print(json.dumps(run(name, settings, args.seeds, args.steps)), flush=True)
+            row = run(name, settings, args.seeds, args.steps, args.null_steps)
+            print(json.dumps(row), flush=True)
     return 0
 
 

@@ -56,7 +56,7 @@ class PageHinkleySettings:
     running mean and spread settle)."""
     ph_delta: float = 0.5
     """The drift allowance, in reference standard deviations of a block mean."""
-    ph_threshold: float = 5.0
+    ph_threshold: float = 12.0
     """The cumulative sum, in reference standard deviations, that signals a shift (chosen on
     the calibration streams of docs/METHODS.md)."""
 
