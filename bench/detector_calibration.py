@@ -13,7 +13,7 @@ further as a margin for streams noisier than this one (docs/METHODS.md, "Task-fr
 boundaries").
 
     .venv/bin/python bench/detector_calibration.py                  # the defaults
-    .venv/bin/python bench/detector_calibration.py --sweep          # the sweep the defaults came from
+    .venv/bin/python bench/detector_calibration.py --sweep   # the sweep the defaults came from
 """
 
 from __future__ import annotations
@@ -65,7 +65,10 @@ def calibration_stream(
     reward = level + ar1(rng, n, 0.9, 0.3)
     luma = np.asarray(LUMA)[ctx] + ar1(rng, n, 0.98, 4.0)
     loss = np.abs(ar1(rng, n, 0.5, 0.05)) + 0.1 * np.exp(-t / tau)
-    signals = [StepSignal(float(r), float(ls), float(lu)) for r, ls, lu in zip(reward, loss, luma)]
+    signals = [
+        StepSignal(float(r), float(ls), float(lu))
+        for r, ls, lu in zip(reward, loss, luma, strict=True)
+    ]
     return signals, [k * steps + 1 for k in range(1, len(contexts))]
 
 

@@ -14,6 +14,7 @@ dict; nesting depth <= 16).
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 from typing import Any, ClassVar, Final, Literal
@@ -575,7 +576,7 @@ class LearnerStats(Message):
                 raise _bad("detections", "expected a list of at most 1000 steps")
             for step in self.detections:
                 _int("detections", step)
-            if any(a >= b for a, b in zip(self.detections, self.detections[1:])):
+            if any(a >= b for a, b in itertools.pairwise(self.detections)):
                 raise _bad("detections", "steps must increase")
 
 

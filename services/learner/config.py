@@ -294,7 +294,8 @@ def _split_detector_settings(
     for key, value in given.items():
         if key in owners and boundaries != "detected":
             raise ConfigError.of_field(
-                key, f"a setting of detector {owners[key]!r}, used only with boundaries = "
+                key,
+                f"a setting of detector {owners[key]!r}, used only with boundaries = "
                 f"'detected' (boundaries is {boundaries!r})",
             )
         if key in mine:
@@ -319,7 +320,8 @@ def _detector_settings(
         return {}  # (validate() names an unknown detector)
     inherited = base.detector_settings if base.detector == detector else {}
     out: dict[str, Any] = {}
-    for f in fields(detectors[detector].settings) if detectors[detector].settings else ():
+    settings = detectors[detector].settings
+    for f in fields(settings) if settings is not None else ():
         if f.name in given:
             out[f.name] = _coerce(f.name, f.type, given[f.name])
         elif f.name in inherited:

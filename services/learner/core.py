@@ -589,7 +589,6 @@ class LearnerCore:
         env.need = NEED_STEP if command is not None else NEED_FIRST
         env.state_seq = self.last_seq
 
-
     def _boundaries_of(self, driver: dict[str, Any]) -> tuple[int, list[int], Any]:
         """The task index, detections and detector state of a checkpoint's driver (a
         checkpoint from before them: task = the sub-task, none detected; its agent's config
@@ -609,7 +608,8 @@ class LearnerCore:
         detector = expect(b["detector"], (dict, type(None)), "driver.boundaries.detector")
         if detector is None and self.detector is not None:
             raise ValueError("driver.boundaries.detector: none saved, and this learner detects")
-        if detector is not None and self.detector is not None:  # checked now: a bad state refuses the file, not the run
+        if detector is not None and self.detector is not None:
+            # checked here, on a probe: a bad state refuses the file before anything is set
             probe = make_detector(self.settings.config.detector,
                                   self.settings.config.detector_settings)  # fmt: skip
             probe.load_state_dict(detector)

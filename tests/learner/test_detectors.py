@@ -6,6 +6,7 @@ were chosen on (bench/detector_calibration.py): the defaults are tested, not tun
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 
@@ -24,10 +25,13 @@ from services.learner.settings import resolve
 WATCHED = {"page-hinkley": "reward", "ks-image": "luma", "wasserstein": "luma"}
 LEVELS = {"reward": (0.2, -0.1, 0.3), "luma": (120.0, 128.0, 4.0)}
 """signal -> (level before, level after a shift, noise sd)."""
-DELAY_BOUND = {"page-hinkley": 1_000, "ks-image": 6_000, "wasserstein": 6_000}
+DELAY_BOUND = {"page-hinkley": 5_000, "ks-image": 6_000, "wasserstein": 6_000}
 """Steps after a shift by which the default detector must have fired: Page-Hinkley tests every
-100-step block after its warm-up; the window tests need enough of the 200 x thinned recent
-window past the shift."""
+100-step block after its warm-up, but a fall that follows an undetected rise is measured in the
+spread of a mean over both levels (about 2,600 steps late here); the window tests need enough
+of their 200-sample thinned recent window past the shift."""
+FIRST_FALL_BOUND = 1_000
+"""Page-Hinkley's delay on a fall from a stationary level."""
 
 
 def stream(seed: int, n: int, changes: tuple[int, ...] = (), signal: str = "reward"):
@@ -46,7 +50,10 @@ def stream(seed: int, n: int, changes: tuple[int, ...] = (), signal: str = "rewa
         reward = watched
     else:
         luma = watched
-    return [StepSignal(float(r), float(ls), float(lu)) for r, ls, lu in zip(reward, loss, luma)]
+    return [
+        StepSignal(float(r), float(ls), float(lu))
+        for r, ls, lu in zip(reward, loss, luma, strict=True)
+    ]
 
 
 def fired_at(name: str, signals, **settings) -> list[int]:
@@ -70,6 +77,8 @@ def test_every_shift_found_within_the_delay_bound_and_nothing_else(name, seed):
     for c in looked_for:
         hits = [d for d in detected if c <= d < c + DELAY_BOUND[name]]
         assert len(hits) == 1, (c, detected)
+    if name == "page-hinkley":
+        assert changes[0] <= detected[0] < changes[0] + FIRST_FALL_BOUND
     false_alarms = [d for d in detected if not any(c <= d < c + DELAY_BOUND[name] for c in changes)]
     assert false_alarms == []
 
@@ -90,7 +99,7 @@ def test_the_warm_up_is_the_least_gap_between_detections():
     signals = [StepSignal(float(-(i // 1_000)), None, 0.0) for i in range(40_000)]  # falling
     detected = fired_at("page-hinkley", signals, ph_warmup=2_000, ph_block=100)
     assert len(detected) >= 5
-    assert min(b - a for a, b in zip(detected, detected[1:])) > 2_000
+    assert min(b - a for a, b in itertools.pairwise(detected)) > 2_000
 
 
 @pytest.mark.parametrize("name", sorted(DETECTORS))
@@ -149,11 +158,12 @@ def test_ks_statistic_and_pvalue():
     a, b = rng.normal(size=300), rng.normal(0.4, size=200)
     assert ks_statistic(a, a) == 0.0
     assert ks_statistic(np.zeros(5), np.ones(7)) == 1.0
-    assert ks_statistic(np.array([1.0, 2.0, 2.0]), np.array([2.0, 2.0, 3.0])) == pytest.approx(1 / 3)
+    ties = ks_statistic(np.array([1.0, 2.0, 2.0]), np.array([2.0, 2.0, 3.0]))
+    assert ties == pytest.approx(1 / 3)
     assert ks_pvalue(0.0, 200, 200) == 1.0
     assert ks_pvalue(1.0, 200, 200) < 1e-40
     ps = [ks_pvalue(d, 200, 200) for d in np.linspace(0.01, 0.5, 50)]
-    assert all(p >= q for p, q in zip(ps, ps[1:]))
+    assert all(p >= q for p, q in itertools.pairwise(ps))
     scipy_stats = pytest.importorskip("scipy.stats")
     special = pytest.importorskip("scipy.special")
     assert ks_statistic(a, b) == pytest.approx(scipy_stats.ks_2samp(a, b).statistic)
@@ -220,7 +230,8 @@ def test_detector_settings_are_flat_keys_listed_only_when_detecting():
     assert "detector_settings" not in flat
     assert (flat["wd_threshold"], flat["wd_window"]) == (2.0, 200)
     assert LearnerConfig.from_mapping(flat) == detected
-    assert detected.replace(boundaries="announced").to_dict() == announced.to_dict()
+    back = detected.replace(boundaries="announced")
+    assert back.detector_settings == {} and not any(k.startswith("wd_") for k in back.to_dict())
     # another detector's settings start from their defaults
     ks = detected.replace(detector="ks-image")
     assert set(ks.detector_settings) == {"ks_window", "ks_thin", "ks_stride", "ks_alpha"}

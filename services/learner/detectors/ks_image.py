@@ -71,7 +71,7 @@ class KSImageSettings:
     """Steps per kept sample."""
     ks_stride: int = 10
     """Kept samples between two tests."""
-    ks_alpha: float = 1e-10
+    ks_alpha: float = 1e-12
     """The p-value below which a shift is detected (chosen on the calibration streams)."""
 
 

@@ -49,7 +49,7 @@ class WassersteinSettings:
     """Steps per kept sample."""
     wd_stride: int = 20
     """Kept samples between two comparisons."""
-    wd_threshold: float = 1.25
+    wd_threshold: float = 1.5
     """The distance, in reference standard deviations, that signals a shift (chosen on the
     calibration streams)."""
 
