@@ -40,6 +40,7 @@ from services.common.peers import Emit, Peers
 from services.common.runtime import write_service_stats
 from services.common.track_lines import read_line
 from services.evaluator.blueprint import PolicyTab, matrix_eval_name, schedule_tabs
+from services.evaluator.boundaries import boundary_scores
 from services.evaluator.consistency import (
     check_announce,
     check_event,
@@ -133,6 +134,8 @@ class EvaluatorCore:
         """The learning curve's points evaluated so far (``results.json`` rows)."""
         self.job: EvalJob | None = None
         """The evaluation running, if any."""
+        self.detections: set[int] = set()
+        """The learner's detected shifts (``LearnerStats.detections``), every one reported."""
         self.cell: Cell | None = None
         self.recorder: RunRecorder | None = None
         self.unreadable_tracks: set[str] = set()
@@ -298,6 +301,8 @@ class EvaluatorCore:
 
     def on_stats(self, stats: LearnerStats) -> None:
         """The learner's periodic figures, for the recording and ``metrics.csv``."""
+        if stats.detections is not None:
+            self.detections.update(stats.detections)
         if self.recorder is not None:
             self.recorder.log_learner_stats(stats.step, stats.epsilon, stats.loss)
         self._metrics_row(learner_row(stats, self._track_of(stats.subtask)))
@@ -751,6 +756,7 @@ class EvaluatorCore:
             learning_curve=self.curve,
             timing=self.timing(),
             rejected={"evaluator": self.rejects.as_dict()},
+            **self._boundaries(),
         )
         self.log.info("results:\n%s", results_table(results))
         if self.run_dir is None:
@@ -761,6 +767,26 @@ class EvaluatorCore:
             self.run_dir / "episodes.csv", episodes_csv(self.train_episodes.episodes)
         )
         return str(path)
+
+    def _boundaries(self) -> dict[str, Any]:
+        """``boundaries`` for results.json when the learner was not told the sub-tasks: its
+        detections (as its stats reported them) against the schedule's true shifts."""
+        if self.settings.boundaries == "announced":
+            return {}
+        facts = self.settings.schedule
+        if facts is not None:
+            ends = [facts.end_step(k) for k in range(facts.count)]
+        else:  # the sub-task events' steps
+            total, ends = 0, []
+            for index in sorted(self.subtasks):
+                total += self.subtasks[index].train_steps * self.settings.train_envs
+                ends.append(total)
+        if not ends or ends[-1] <= 0:
+            return {}
+        scores = boundary_scores(self.settings.boundaries, self.settings.detector,
+                                 [e + 1 for e in ends[:-1]], sorted(self.detections),
+                                 ends[-1])  # fmt: skip
+        return {"boundaries": scores}
 
     def _train_wall_s(self) -> float:
         return train_wall_s(self.train_wall_prior_s, self.train_t0, self.train_t1, self.clock())

@@ -62,6 +62,11 @@ class EvaluatorSettings:
     tensorboard: bool = False
     """Also write ``metrics.csv``'s rows as TensorBoard event files (``tensorboard/`` in the run
     directory; needs the optional ``tensorboard`` package)."""
+    boundaries: str = "announced"
+    """The learner's ``[learner].boundaries``: with "detected" or "none" results.json scores
+    the learner's detections against the true shifts (``boundaries``)."""
+    detector: str | None = None
+    """The learner's ``[learner].detector`` when it detects, for results.json."""
 
     def eval_overrides(self) -> dict[str, float]:
         """The world overrides laid over every evaluation env's setting: only those that are
@@ -110,10 +115,18 @@ def resolve(doc: dict[str, Any]) -> EvaluatorSettings:
         from services.evaluator.tensorboard import check_available
 
         check_available()  # refused before anything starts, not when the evaluator opens it
+    # The learner checks its own section; the evaluator only records what it says.
+    learner = section(doc, "learner")
+    boundaries = learner.get("boundaries", "announced")
+    if not isinstance(boundaries, str):
+        raise ConfigError(f"[learner].boundaries: must be a string, got {boundaries!r}")
+    detector = learner.get("detector", "page-hinkley") if boundaries == "detected" else None
+    if detector is not None and not isinstance(detector, str):
+        raise ConfigError(f"[learner].detector: must be a string, got {detector!r}")
     return EvaluatorSettings(
         preset, seed, steps, matrix, curve, record, train_envs(doc), schedule_facts(doc),
         eval_blocks=blocks, eval_start_offset=offset, eval_start_heading_deg=heading,
-        curve_window=window, tensorboard=tensorboard,
+        curve_window=window, tensorboard=tensorboard, boundaries=boundaries, detector=detector,
     )  # fmt: skip
 
 

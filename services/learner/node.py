@@ -102,6 +102,12 @@ class LearnerNode:
                 except queue.Empty:
                     if core.gap:
                         core.idle()
+                    now = time.monotonic()
+                    # Idle after new steps (the schedule's end): their stats, the last
+                    # detections among them, still go out.
+                    if core.step != steps_at_stats and now - t_stats >= STATS_PERIOD_S:
+                        self.out.put(core.stats((core.step - steps_at_stats) / (now - t_stats)))
+                        t_stats, steps_at_stats = now, core.step
                     continue
                 self._dispatch(kind, payload)
                 now = time.monotonic()
