@@ -14,6 +14,12 @@ boundaries").
 
     .venv/bin/python bench/detector_calibration.py                  # the defaults
     .venv/bin/python bench/detector_calibration.py --sweep   # the sweep the defaults came from
+    .venv/bin/python bench/detector_calibration.py --real qtable  # a real revisit run's stream
+
+``--real PRESET`` trains PRESET in process over the ``revisit`` schedule (six sub-tasks of
+10,000 steps, seed 1, no evaluation) with a detector that records the learner's stream and
+never fires (so the agent's hooks run as with ``boundaries = "none"``), then runs each default
+detector over that stream: a check on real data, not used to choose the defaults.
 """
 
 from __future__ import annotations
@@ -28,7 +34,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from services.learner.detectors import StepSignal, make_detector
+from services.learner.detectors import Detector, StepSignal, make_detector
 
 LUMA = (120.0, 128.0)
 """Mean luma of contexts A and B (a track's look; 255 = white)."""
@@ -105,6 +111,40 @@ def run(
     return out
 
 
+class Recorder(Detector):
+    """Keeps every signal, detects nothing."""
+
+    name = "recorder"
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.signals: list[StepSignal] = []
+
+    def update(self, signal: StepSignal) -> bool:
+        self.signals.append(signal)
+        return False
+
+
+def real_stream(preset: str, seed: int = 1) -> tuple[list[StepSignal], list[int]]:
+    """The learner's stream over a ``revisit`` run of ``preset`` and its true change steps."""
+    from bench.in_process import run_experiment
+    from services.common.schedule import REVISIT_SETTINGS, REVISIT_STEPS
+
+    doc = {
+        "experiment": {"run_id": "calibration", "preset": preset, "seed": seed,
+                       "schedule": "revisit"},
+        "learner": {"boundaries": "detected"},
+    }  # fmt: skip
+    recorder = Recorder()
+
+    def before(run: Any) -> None:
+        run.learner.detector = recorder
+
+    run_experiment(doc, evaluate=False, before=before)
+    n = 2 * len(REVISIT_SETTINGS)
+    return recorder.signals, [k * REVISIT_STEPS + 1 for k in range(1, n)]
+
+
 SWEEP: dict[str, tuple[str, list[float]]] = {
     "page-hinkley": ("ph_threshold", [4, 5, 6, 8, 10, 12, 15, 20]),
     "ks-image": ("ks_alpha", [1e-6, 1e-8, 1e-10, 1e-12, 1e-14]),
@@ -119,7 +159,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--null-steps", type=int, default=500_000,
                         help="steps of the stationary stream per seed (0: none)")  # fmt: skip
     parser.add_argument("--sweep", action="store_true", help="sweep each detector's threshold")
+    parser.add_argument("--real", metavar="PRESET", help="a real revisit run's stream instead")
     args = parser.parse_args(argv)
+    if args.real:
+        signals, true = real_stream(args.real)
+        for name in SWEEP:
+            d = make_detector(name, {})
+            detected = [i + 1 for i, s in enumerate(signals) if d.update(s)]
+            row = {"detector": name, "preset": args.real, "true_steps": true,
+                   "detected_steps": detected, **score(detected, true, len(signals))}  # fmt: skip
+            print(json.dumps(row), flush=True)
+        return 0
     for name, (key, values) in SWEEP.items():
         for value in values if args.sweep else [None]:
             settings = {} if value is None else {key: value}
