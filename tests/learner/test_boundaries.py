@@ -274,3 +274,23 @@ def test_detections_are_in_the_stats_and_the_stats_file(tmp_path):
     announced = make_core(config("qtable"))
     feed(announced, frames)
     assert announced.stats(1.0).detections == []
+
+
+def test_a_checkpoint_with_a_malformed_detector_state_is_refused(tmp_path):
+    from services.common import statefile
+    from services.common.statefile import StateFileError
+
+    cfg = config("qtable", boundaries="detected", **PH_FAST)
+    first = make_core(cfg, run_dir=tmp_path, every=5)
+    feed(first, stepped(frame_stream(9, (20,))))
+    first.close()
+    path = tmp_path / statefile.LEARNER_FILE
+    good = statefile.load(path, "learner")
+    for where, value in (("detector", {"steps": "x"}), ("detector", None), ("task", 1.5)):
+        tree = statefile.load(path, "learner")
+        tree["driver"]["boundaries"][where] = value
+        statefile.save(path, "learner", tree)
+        with pytest.raises(StateFileError, match="not a learner checkpoint"):
+            make_core(cfg, run_dir=tmp_path, every=5).start()
+    statefile.save(path, "learner", good)
+    assert make_core(cfg, run_dir=tmp_path, every=5).start()
