@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from protocol.messages import Command, Message
 from services.learner.config import LearnerConfig
 from services.learner.presets import PRESETS, get_preset
 from services.learner.replay import Transition
@@ -49,3 +50,14 @@ def small_preset(preset: str, **overrides: object) -> LearnerConfig:
     if method in ("er-agem", "er-gem"):
         base["episodic_size"] = 30
     return get_preset(preset, {**base, **overrides})
+
+
+class Sink:
+    """What a learner core emits: the commands kept, in order."""
+
+    def __init__(self) -> None:
+        self.sent: list[Command] = []
+
+    def put(self, msg: Message) -> None:
+        if isinstance(msg, Command):
+            self.sent.append(msg)

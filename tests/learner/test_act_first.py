@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from protocol.keys import Keys
-from protocol.messages import Command, Frame, Message
+from protocol.messages import Frame
 from services.common import statefile
 from services.common.config_file import ConfigError
 from services.common.peers import NoPeers
@@ -30,7 +30,7 @@ from services.learner.settings import LearnerSettings
 from services.policy.observation import Observation
 from tests.streams import frame_stream
 
-from .helpers import random_obs
+from .helpers import Sink, random_obs
 
 SMALL = {
     "qtable": {},
@@ -48,17 +48,6 @@ def config(preset: str, **changes) -> LearnerConfig:
 # -- a scripted training stream and the learner's core ------------------------------------
 def final(f: Frame) -> bool:
     return f.terminated or f.truncated
-
-
-class Sink:
-    """What a core emits: the commands kept, in order."""
-
-    def __init__(self) -> None:
-        self.sent: list[Command] = []
-
-    def put(self, msg: Message) -> None:
-        if isinstance(msg, Command):
-            self.sent.append(msg)
 
 
 def make_node(

@@ -19,7 +19,7 @@ import pytest
 
 from protocol.codec import decode, encode
 from protocol.keys import Keys
-from protocol.messages import Command, Frame, LearnerStats, Message
+from protocol.messages import Frame, LearnerStats
 from services.common.peers import NoPeers
 from services.learner.config import LearnerConfig
 from services.learner.core import LearnerCore
@@ -27,6 +27,8 @@ from services.learner.detectors import Detector, StepSignal, make_detector
 from services.learner.presets import get_preset
 from services.learner.settings import LearnerSettings
 from tests.streams import frame_stream
+
+from .helpers import Sink
 
 SMALL: dict[str, dict[str, Any]] = {
     "qtable": {},
@@ -39,15 +41,6 @@ PH_FAST = {"detector": "page-hinkley", "ph_block": 2, "ph_warmup": 6, "ph_thresh
 
 def config(preset: str, **changes: Any) -> LearnerConfig:
     return get_preset(preset, {**SMALL[preset], **changes})
-
-
-class Sink:
-    def __init__(self) -> None:
-        self.sent: list[Command] = []
-
-    def put(self, msg: Message) -> None:
-        if isinstance(msg, Command):
-            self.sent.append(msg)
 
 
 def make_core(
