@@ -98,3 +98,57 @@ def test_the_learning_curve_figure_says_why_no_run_has_one(tmp_path: Path) -> No
         "no run holds a learning curve: periodic snapshots were off "
         "([learner].snapshot_period = 0); schema /1 has none"
     )
+
+
+BOUNDARIES = {
+    "mode": "detected",
+    "detector": "wasserstein",
+    "true_steps": [4001, 8001],
+    "detected_steps": [4400, 9000, 9500],
+    "shifts": [{"step": 4001, "delay": 399, "missed": False},
+               {"step": 8001, "delay": 999, "missed": False}],
+    "found": 2,
+    "false_alarms": 1,
+    "false_alarms_per_100k": 8.3,
+}  # fmt: skip
+
+
+def test_the_report_tables_a_runs_detected_boundaries(tmp_path: Path) -> None:
+    doc = results_doc("dqn-er", 1, [3, 2, 1], [4, 3, 2], schema=3, matrix=MATRIX)
+    missed = [{"step": 4001, "delay": 399, "missed": False},
+              {"step": 8001, "delay": None, "missed": True}]  # fmt: skip
+    doc["boundaries"] = {**BOUNDARIES, "shifts": missed}
+    run_dir = write_run(tmp_path / "run", doc)
+    make_report([run_dir], tmp_path / "report")
+    md = (tmp_path / "report" / "tables.md").read_text()
+    assert "## Task boundaries" in md
+    assert "| dqn-er | 1 | detected | wasserstein | 1/2 | 399, missed | 8.3 |" in md
+
+
+def test_an_announced_run_has_no_boundaries_table(tmp_path: Path) -> None:
+    doc = results_doc("dqn-er", 1, [3, 2, 1], [4, 3, 2], schema=3, matrix=MATRIX)
+    make_report([write_run(tmp_path / "run", doc)], tmp_path / "report")
+    assert "Task boundaries" not in (tmp_path / "report" / "tables.md").read_text()
+
+
+@pytest.mark.parametrize(
+    ("change", "says"),
+    [
+        ({"mode": "announced"}, "boundaries.mode"),
+        ({"shifts": [{"delay": -3}]}, r"boundaries.shifts\[0\].delay"),
+        ({"shifts": "many"}, "boundaries.shifts"),
+        ({"false_alarms_per_100k": float("nan")}, "false_alarms_per_100k"),
+        ({"false_alarms_per_100k": "8"}, "false_alarms_per_100k"),
+        ({"detector": 3}, "boundaries.detector"),
+    ],
+)
+def test_a_malformed_boundaries_object_is_a_note_not_a_crash(
+    tmp_path: Path, change: dict[str, Any], says: str
+) -> None:
+    import re
+
+    doc = results_doc("dqn-er", 1, [3, 2, 1], [4, 3, 2], schema=3, matrix=MATRIX)
+    doc["boundaries"] = {**BOUNDARIES, **change}
+    (run,), skipped = load_runs([write_run(tmp_path / "run", doc)])
+    assert not skipped and run.boundaries is None
+    assert any(re.search(says, n) and "boundaries table" in n for n in run.notes), run.notes

@@ -106,6 +106,49 @@ class Run:
         curve = self.results.get("learning_curve")
         return list(curve) if isinstance(curve, list) else []
 
+    boundaries: Boundaries | None = None
+    """The learner's detected sub-task shifts against the true ones (runs whose learner was
+    not told the sub-tasks), checked as data; None otherwise."""
+
+
+@dataclass(frozen=True)
+class Boundaries:
+    """``results.json``'s ``boundaries``: the mode, the detector, each true shift's delay
+    (None: missed) and the false alarms per 100,000 steps (docs/METRICS.md)."""
+
+    mode: str
+    detector: str | None
+    delays: list[int | None]
+    false_alarms_per_100k: float
+
+
+def read_boundaries(raw: Any) -> Boundaries:
+    """Check and keep ``results.json``'s ``boundaries`` object.
+
+    :raises RunError: naming the malformed part.
+    """
+    if not isinstance(raw, dict):
+        raise RunError("boundaries: expected an object")
+    mode, detector, shifts = raw.get("mode"), raw.get("detector"), raw.get("shifts")
+    rate = raw.get("false_alarms_per_100k")
+    if mode not in ("detected", "none"):
+        raise RunError(f"boundaries.mode: expected detected or none, got {mode!r}")
+    if detector is not None and not isinstance(detector, str):
+        raise RunError("boundaries.detector: expected a name or null")
+    if not isinstance(shifts, list):
+        raise RunError("boundaries.shifts: expected a list")
+    delays: list[int | None] = []
+    for i, shift in enumerate(shifts):
+        delay = shift.get("delay") if isinstance(shift, dict) else "?"
+        if delay is not None and (type(delay) is not int or delay < 0):
+            raise RunError(f"boundaries.shifts[{i}].delay: expected a step count or null")
+        delays.append(delay)
+    if not isinstance(rate, int | float) or isinstance(rate, bool):
+        raise RunError("boundaries.false_alarms_per_100k: expected a number")
+    if not math.isfinite(rate) or rate < 0:
+        raise RunError("boundaries.false_alarms_per_100k: expected a finite rate >= 0")
+    return Boundaries(str(mode), detector, delays, float(rate))
+
 
 # -- discovery ------------------------------------------------------------------------------
 def find_run_dirs(arguments: Iterable[str | Path]) -> tuple[list[Path], list[Skipped]]:
@@ -389,6 +432,11 @@ def load_run(path: Path) -> Run:
             run.notes.append("no matrix in results.json: heat map and transfer left out")
         if not run.learning_curve:
             run.notes.append(f"no learning curve: {no_curve_reason(run)}")
+    if "boundaries" in results:
+        try:
+            run.boundaries = read_boundaries(results["boundaries"])
+        except RunError as exc:
+            run.notes.append(f"{exc}: the boundaries table leaves this run out")
     return run
 
 

@@ -301,6 +301,7 @@ def markdown(
         out += _interval_section(members)
         out += _reference_section(members, [r for g in groups for r in g.runs])
         out += _convergence_section(members, cols)
+    out += _boundaries_section(groups)
     out += ["", "## Runs", ""]
     rows = []
     for g in groups:
@@ -319,6 +320,29 @@ def markdown(
         out += ["", "## Figures", ""]
         out += [f"- [{f}]({f})" for f in figures]
     return "\n".join(out) + "\n"
+
+
+def _boundaries_section(groups: Sequence[Group]) -> list[str]:
+    """Per run whose learner was not told the sub-tasks: the shifts found, each one's delay and
+    the false alarms (empty when no run has them)."""
+    rows = []
+    for g in groups:
+        for r in g.runs:
+            b = r.boundaries
+            if b is None:
+                continue
+            found = sum(d is not None for d in b.delays)
+            delays = ", ".join("missed" if d is None else f"{d:,}" for d in b.delays)
+            rows.append([g.label, str(r.seed), b.mode, b.detector or "–",
+                         f"{found}/{len(b.delays)}", delays or "–",
+                         f"{b.false_alarms_per_100k:.1f}"])  # fmt: skip
+    if not rows:
+        return []
+    head = ["group", "seed", "boundaries", "detector", "shifts found", "delays (steps)",
+            "false alarms / 100k steps"]  # fmt: skip
+    intro = ("The learner's own shift decisions against the schedule's true sub-task starts "
+             "(docs/METRICS.md, results.json's boundaries).")  # fmt: skip
+    return ["", "## Task boundaries", "", intro, "", *_md_table(head, rows)]
 
 
 def interval_summary(groups: Sequence[Group]) -> str:
