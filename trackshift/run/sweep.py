@@ -23,6 +23,11 @@ services' cores in its own process (the same results, no Zenoh). The sweep
   ``up`` gets SIGTERM and stops the same way;
 - writes the aggregated report (``trackshift report``) into ``OUT/report/``.
 
+Where the runs run is a backend's business (:class:`Backend`): ``local`` (the default) starts
+each ``up`` as a subprocess here; ``ray`` (:mod:`trackshift.run.ray_backend`) submits each as a
+Ray task and writes the files it returns into the same ``OUT/<preset>/seed<k>/``. What to run,
+what to skip, sweep.json and the progress lines are the same for both.
+
 Exit status: 0 when every run is done, 1 when some failed, 2 for bad options, 130 on Ctrl-C.
 """
 
@@ -37,7 +42,7 @@ import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 from services.common.config_file import MAX_SEED, MAX_STEPS, ConfigError
 from services.common.files import atomic_write_json
@@ -58,6 +63,11 @@ STOP_GRACE_S = 30.0
 """How long an interrupted ``up`` may take to stop its three services before it is killed."""
 FRESH_INSTEAD = "choose another --out"
 """What a refused ``--fresh`` suggests besides removing the directory by hand."""
+BACKENDS = ("local", "ray")
+MAX_RETRIES = 100
+"""Largest ``--max-retries`` (a typo guard)."""
+RAY_WORK = ".ray-work"
+"""The workers' run directories under ``--out`` when no ``--worker-dir`` is given."""
 
 
 @dataclass(frozen=True)
@@ -95,6 +105,19 @@ class SweepConfig:
     transport: str = "zenoh"
     """How each ``up`` wires its services (``up --transport``): ``zenoh`` (three processes) or
     ``inproc`` (the three cores in one process: the same results, one process per run)."""
+    backend: str = "local"
+    """Where the runs run: ``local`` subprocesses or ``ray`` tasks."""
+    address: str | None = None
+    """``ray``: the cluster's head (None: a one-machine cluster on loopback for this sweep)."""
+    cpus_per_run: float = 2.0
+    """``ray``: each task's ``num_cpus``."""
+    max_retries: int = 2
+    """``ray``: how often a task whose worker died is run again (resuming its checkpoints)."""
+    worker_dir: Path | None = None
+    """``ray``: the runs' directories on the workers (None: ``<out>/.ray-work``, which suits
+    workers sharing the driver's filesystem, e.g. one machine)."""
+    recordings: bool = False
+    """``ray``: bring the runs' ``recordings/`` back too."""
 
     def __post_init__(self) -> None:
         if not self.presets or any(not p or "/" in p or p.startswith(".") for p in self.presets):
@@ -117,6 +140,20 @@ class SweepConfig:
             raise ValueError("up_command: empty")
         if self.transport not in TRANSPORTS:
             raise ValueError(f"transport: one of {', '.join(TRANSPORTS)}, got {self.transport!r}")
+        if self.backend not in BACKENDS:
+            raise ValueError(f"backend: one of {', '.join(BACKENDS)}, got {self.backend!r}")
+        cpus = self.cpus_per_run
+        if isinstance(cpus, bool) or not isinstance(cpus, int | float) or not 0 < cpus <= 1024:
+            raise ValueError(f"cpus-per-run: a number in (0, 1024], got {cpus!r}")
+        if not _is_int(self.max_retries) or not 0 <= self.max_retries <= MAX_RETRIES:
+            raise ValueError(
+                f"max-retries: an integer in 0..{MAX_RETRIES}, got {self.max_retries!r}"
+            )
+
+    @property
+    def work_root(self) -> Path:
+        """``ray``: where the runs' directories lie on the workers."""
+        return self.worker_dir if self.worker_dir is not None else self.out / RAY_WORK
 
     def overrides(self) -> list[str]:
         """The options every run gets besides preset, seed and run directory."""
@@ -158,8 +195,8 @@ class RunState:
     reason: str = ""
     resumed: bool = False
     """Started on a partial run's directory (``up`` resumes it)."""
-    child: Child | None = None
-    """Its ``up`` while it runs."""
+    child: RunHandle | None = None
+    """Its ``up`` (a process or a task) while it runs."""
     t0: float = 0.0
 
     def as_dict(self) -> dict[str, Any]:
@@ -175,6 +212,105 @@ class RunState:
             "resumed": self.resumed,
             "log_tail": self.log_tail,
         }
+
+
+class RunHandle(Protocol):
+    """One started run as the sweep's loop sees it, whichever backend runs it."""
+
+    def describe(self) -> str:
+        """What runs it, for the progress lines (``pid 123``, ``ray task ab12...``)."""
+        ...
+
+    def poll(self) -> int | None:
+        """Its exit code once it finished (its files in place), None while it runs."""
+        ...
+
+    def ask_to_stop(self) -> None:
+        """Ask it to stop cleanly (it saves its checkpoints)."""
+        ...
+
+    def wait(self, deadline: float) -> int | None:
+        """Wait for it until ``deadline`` (``time.monotonic``), then kill it; its exit code."""
+        ...
+
+    def close(self) -> None:
+        """Release what it holds here (its log file)."""
+        ...
+
+
+class Backend(Protocol):
+    """Where the runs run: it starts one ``up`` and hands back its :class:`RunHandle`."""
+
+    name: str
+
+    def start(
+        self, command: list[str], up_args: list[str], preset: str, seed: int, run_dir: Path,
+        log: Path,
+    ) -> RunHandle:  # fmt: skip
+        """Start ``command + up_args`` with the run's ``--out``, its output in ``log``; the run's
+        files end up in ``run_dir``."""
+        ...
+
+    def close(self) -> None:
+        """Release the backend (a Ray cluster this sweep started is shut down)."""
+        ...
+
+
+@dataclass
+class LocalHandle:
+    """A run as a ``up`` subprocess of this process."""
+
+    child: Child
+
+    def describe(self) -> str:
+        return f"pid {self.child.proc.pid}" if self.child.proc is not None else "not started"
+
+    def poll(self) -> int | None:
+        return self.child.poll()
+
+    def ask_to_stop(self) -> None:
+        self.child.ask_to_stop()
+
+    def wait(self, deadline: float) -> int | None:
+        return self.child.wait(deadline)
+
+    def close(self) -> None:
+        self.child.close_log()
+
+
+class LocalBackend:
+    """Each run an ``up`` subprocess here, writing straight into its run directory."""
+
+    name = "local"
+
+    def start(
+        self, command: list[str], up_args: list[str], preset: str, seed: int, run_dir: Path,
+        log: Path,
+    ) -> LocalHandle:  # fmt: skip
+        argv = [*command, *up_args, "--out", str(run_dir)]
+        # SIGINT: `up` stops its services in order on it, like on a terminal's Ctrl-C.
+        child = Child(f"{preset}-seed{seed}", argv, log, stop_signal=signal.SIGINT)
+        child.start(header="$ " + shlex.join(argv) + "\n")
+        return LocalHandle(child)
+
+    def close(self) -> None:
+        pass
+
+
+def make_backend(cfg: SweepConfig) -> Backend:
+    """The backend ``cfg`` asks for (RuntimeError naming how to install Ray when it is not)."""
+    if cfg.backend == "ray":
+        from trackshift.run.ray_backend import RayBackend
+
+        return RayBackend(
+            cfg.address,
+            cfg.cpus_per_run,
+            cfg.max_retries,
+            cfg.work_root,
+            cfg.recordings,
+            STOP_GRACE_S,
+        )
+    return LocalBackend()
 
 
 def run_dir_of(out: Path, preset: str, seed: int) -> Path:
@@ -224,8 +360,19 @@ def _tail(path: Path, lines: int = LOG_TAIL_LINES) -> list[str]:
 class Sweep:
     """Runs a :class:`SweepConfig`; :meth:`run` returns the exit status."""
 
-    def __init__(self, cfg: SweepConfig, say: Callable[[str], None] | None = None) -> None:
+    def __init__(
+        self,
+        cfg: SweepConfig,
+        say: Callable[[str], None] | None = None,
+        backend: Backend | None = None,
+    ) -> None:
+        """:param cfg: the sweep
+        :param say: where progress lines go (default stderr)
+        :param backend: where the runs run (default: the one ``cfg.backend`` names, made when
+            :meth:`run` starts and closed when it ends)
+        """
         self.cfg = cfg
+        self.backend = backend
         self.states = plan(cfg)
         self.t_start = time.monotonic()
         self.started_at = time.strftime("%Y-%m-%dT%H:%M:%S%z")
@@ -257,6 +404,7 @@ class Sweep:
             "presets": list(cfg.presets),
             "seeds": list(cfg.seeds),
             "jobs": cfg.jobs,
+            "backend": cfg.backend,
             "overrides": cfg.overrides(),
             "up_command": list(cfg.up_command),
             "fresh": cfg.fresh,
@@ -270,9 +418,18 @@ class Sweep:
 
     # -- children -------------------------------------------------------------------------
     def _start(self, s: RunState) -> None:
-        if s.run_dir.exists() and self.cfg.fresh:
-            # --fresh: a partial run (no results.json) starts over.
-            refused = _clear(s.run_dir)
+        assert self.backend is not None
+        work = (
+            None
+            if self.cfg.backend == "local"
+            else run_dir_of(self.cfg.work_root, s.preset, s.seed)
+        )
+        if self.cfg.fresh and (s.run_dir.exists() or (work is not None and work.exists())):
+            # --fresh: a partial run (no results.json) starts over; a Ray run's worker
+            # directory is cleared as this machine sees it (the whole of it on one machine).
+            refused = next(
+                (r for d in (s.run_dir, work) if d and d.exists() and (r := _clear(d))), ""
+            )
             if refused:
                 s.status, s.reason, s.exit_code = "failed", refused, None
                 self.say(f"sweep: {s.preset} seed {s.seed} failed ({refused})")
@@ -281,24 +438,23 @@ class Sweep:
         else:
             # `up` resumes a partial run from its checkpoints (or refuses another
             # experiment's, naming the differences in the log).
-            s.resumed = s.run_dir.exists()
-        argv = [*self.cfg.up_command, "--preset", s.preset, "--seed", str(s.seed)]
-        argv += ["--out", str(s.run_dir), "--quiet", *self.cfg.overrides()]
-        # SIGINT: `up` stops its services in order on it, like on a terminal's Ctrl-C.
-        s.child = Child(f"{s.preset}-seed{s.seed}", argv, s.log, stop_signal=signal.SIGINT)
-        s.child.start(header="$ " + shlex.join(argv) + "\n")
+            s.resumed = (work or s.run_dir).exists()
+        up_args = ["--preset", s.preset, "--seed", str(s.seed), "--quiet", *self.cfg.overrides()]
+        s.log.parent.mkdir(parents=True, exist_ok=True)
+        s.child = self.backend.start(
+            list(self.cfg.up_command), up_args, s.preset, s.seed, s.run_dir, s.log
+        )
         s.status, s.t0 = "running", time.monotonic()
         if not self.cfg.quiet:
-            assert s.child.proc is not None
             how = "resuming" if s.resumed else "started"
-            pid = s.child.proc.pid
-            self.say(f"sweep: {how} {s.preset} seed {s.seed} (pid {pid}) -> {s.run_dir}")
+            where = f"{s.run_dir}" if work is None else f"{work} -> {s.run_dir}"
+            self.say(f"sweep: {how} {s.preset} seed {s.seed} ({s.child.describe()}) -> {where}")
 
     def _finish(self, s: RunState, code: int) -> None:
         s.exit_code = code
         s.elapsed_s = time.monotonic() - s.t0
         if s.child is not None:
-            s.child.close_log()
+            s.child.close()
             s.child = None
         if self.interrupted:
             s.status, s.reason = "interrupted", "stopped by the sweep (Ctrl-C or SIGTERM)"
@@ -335,15 +491,38 @@ class Sweep:
 
     # -- the loop -------------------------------------------------------------------------
     def run(self) -> int:
+        """Run the pending cells; the exit status (see the module's docstring)."""
         cfg = self.cfg
         cfg.out.mkdir(parents=True, exist_ok=True)
         c = self.counts()
         if not cfg.quiet:
+            where = (
+                "" if cfg.backend == "local" else f" as Ray tasks ({cfg.cpus_per_run:g} CPUs each)"
+            )
             self.say(
                 f"sweep: {len(self.states)} runs ({len(cfg.presets)} presets x "
-                f"{len(cfg.seeds)} seeds), {c['skipped']} already done, {cfg.jobs} at a time, "
-                f"into {cfg.out}"
+                f"{len(cfg.seeds)} seeds), {c['skipped']} already done, {cfg.jobs} at a time"
+                f"{where}, into {cfg.out}"
             )
+        owned = self.backend is None
+        if self.backend is None:
+            if not any(s.status == "pending" for s in self.states):
+                # Nothing to run: no cluster is started (or joined) for it.
+                self.backend = LocalBackend()
+            else:
+                try:
+                    self.backend = make_backend(cfg)
+                except RuntimeError as exc:  # no Ray, or no cluster to be reached
+                    self.say(f"trackshift sweep: {exc}")
+                    return 2
+        try:
+            return self._loop()
+        finally:
+            if owned:
+                self.backend.close()
+
+    def _loop(self) -> int:
+        cfg = self.cfg
         self.write_state()
         pending = [s for s in self.states if s.status == "pending"]
         last_print = 0.0
@@ -428,7 +607,13 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="K",
         help="first seed of --num-seeds (default 1)",
     )
-    p.add_argument("--jobs", type=int, default=1, metavar="J", help="runs at once (default 1)")
+    p.add_argument(
+        "--jobs",
+        type=int,
+        metavar="J",
+        help="runs at once (default 1; with --backend ray every run is submitted at once and "
+        "Ray runs as many as the cluster's CPUs hold)",
+    )
     add_out(p, required=True, help="sweep directory")
     p.add_argument("--schedule", help="named schedule for every run")
     p.add_argument("--train-steps", type=int, metavar="N", help="training steps per sub-task")
@@ -453,6 +638,45 @@ def build_parser() -> argparse.ArgumentParser:
         default="zenoh",
         help="how each run wires its services, as `up --transport`: zenoh (default, three "
         "processes a run) or inproc (one process a run, the same results)",
+    )
+    p.add_argument(
+        "--backend",
+        choices=BACKENDS,
+        default="local",
+        help="where the runs run: local (default, subprocesses here) or ray (Ray tasks on a "
+        "cluster; needs the ray extra: pip install 'trackshift[ray]')",
+    )
+    ray = p.add_argument_group("--backend ray")
+    ray.add_argument(
+        "--address",
+        metavar="ADDR",
+        help="the Ray cluster's head, e.g. 127.0.0.1:6379 or auto (default: start a "
+        "one-machine cluster on 127.0.0.1 for this sweep)",
+    )
+    ray.add_argument(
+        "--cpus-per-run",
+        type=float,
+        default=2.0,
+        metavar="N",
+        help="CPUs each run's task asks Ray for (default 2)",
+    )
+    ray.add_argument(
+        "--max-retries",
+        type=int,
+        default=2,
+        metavar="N",
+        help="times a run whose worker died is run again, resuming its checkpoints (default 2)",
+    )
+    ray.add_argument(
+        "--worker-dir",
+        metavar="DIR",
+        help="where the runs' directories lie on the workers (default OUT/.ray-work, for "
+        "workers sharing this machine's filesystem)",
+    )
+    ray.add_argument(
+        "--recordings",
+        action="store_true",
+        help="bring the runs' recordings/ back too (default: the small result files only)",
     )
     p.add_argument("--no-report", action="store_true", help="do not write OUT/report/")
     p.add_argument("--quiet", action="store_true", help="only failures and the final summary")
@@ -485,11 +709,25 @@ def config_from_args(args: argparse.Namespace) -> SweepConfig:
             raise ValueError(f"seeds: 1..{MAX_SEEDS} seeds, got {len(args.seeds)}")
         seeds = tuple(args.seeds)
     up = tuple(shlex.split(args.up_command)) if args.up_command else SweepConfig.up_command
+    ray_only = {"--address": args.address, "--worker-dir": args.worker_dir,
+                "--recordings": args.recordings or None}  # fmt: skip
+    given = [flag for flag, value in ray_only.items() if value is not None]
+    if args.backend != "ray" and given:
+        raise ValueError(f"{given[0]}: only with --backend ray")
+    if args.backend == "ray":
+        from trackshift.run.ray_backend import import_ray
+
+        try:
+            import_ray()
+        except RuntimeError as exc:
+            raise ValueError(str(exc)) from exc
+    n_runs = len(presets) * len(seeds)
+    jobs = args.jobs if args.jobs is not None else 1 if args.backend == "local" else n_runs
     cfg = SweepConfig(
         presets=presets,
         seeds=seeds,
         out=Path(args.out).resolve(),
-        jobs=args.jobs,
+        jobs=min(jobs, MAX_JOBS) if args.jobs is None else jobs,
         schedule=args.schedule,
         train_steps=args.train_steps,
         eval_steps=args.eval_steps,
@@ -501,6 +739,12 @@ def config_from_args(args: argparse.Namespace) -> SweepConfig:
         quiet=args.quiet,
         fresh=args.fresh,
         transport=args.transport,
+        backend=args.backend,
+        address=args.address,
+        cpus_per_run=args.cpus_per_run,
+        max_retries=args.max_retries,
+        worker_dir=Path(args.worker_dir).resolve() if args.worker_dir else None,
+        recordings=args.recordings,
     )
     if args.up_command is None:
         _check_experiments(cfg)
