@@ -175,3 +175,63 @@ def test_real_sweep_two_presets_two_seeds_then_resume(tmp_path: Path) -> None:
     assert _mtimes(out) == before
     state = json.loads((out / "sweep.json").read_text())
     assert [r["status"] for r in state["runs"]] == ["skipped"] * 4
+
+
+def test_ray_backend_without_ray_says_how_to_install_it(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setitem(sys.modules, "ray", None)  # importing it raises ImportError
+    out = tmp_path / "s"
+    argv = ["--presets", "qtable", "--seeds", "1", "--out", str(out), "--backend", "ray"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "pip install 'trackshift[ray]'" in err and "Traceback" not in err
+    assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    ("extra", "expected"),
+    [
+        (["--address", "127.0.0.1:6379"], "--address: only with --backend ray"),
+        (["--recordings"], "--recordings: only with --backend ray"),
+        (["--max-retries", "-1"], "max-retries: an integer in 0..100"),
+        (["--cpus-per-run", "0"], "cpus-per-run: a number in (0, 1024]"),
+    ],
+)
+def test_ray_options_are_checked(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], extra: list[str], expected: str
+) -> None:
+    out = tmp_path / "s"
+    assert main(["--presets", "qtable", "--seeds", "1", "--out", str(out), *extra]) == 2
+    assert expected in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_a_tasks_files_are_written_results_last_and_kept_inside(tmp_path: Path) -> None:
+    from trackshift.run import ray_backend
+
+    work = tmp_path / "work"
+    (work / "stats").mkdir(parents=True)
+    (work / "checkpoints").mkdir()
+    for rel in ("results.json", "config.json", "metrics.csv", "stats/learner.json"):
+        (work / rel).write_text(rel)
+    (work / "checkpoints" / "learner.safetensors").write_text("big")
+    files, truncated = ray_backend.collect_files(work, recordings=False)
+    assert not truncated
+    assert sorted(files) == ["config.json", "metrics.csv", "results.json", "stats/learner.json"]
+    written: list[str] = []
+    real_write = ray_backend.atomic_write_bytes
+
+    def spy(path: str | Path, data: bytes) -> None:
+        written.append(Path(path).name)
+        real_write(path, data)
+
+    run_dir = tmp_path / "out" / "qtable" / "seed1"
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(ray_backend, "atomic_write_bytes", spy)
+        ray_backend.write_files(run_dir, files)
+    assert written[-1] == "results.json"
+    assert (run_dir / "stats" / "learner.json").read_text() == "stats/learner.json"
+    with pytest.raises(ValueError, match="outside its run directory"):
+        ray_backend.write_files(run_dir, {"../../escape": b"x"})
+    assert not (tmp_path / "out" / "escape").exists()
