@@ -1,5 +1,6 @@
 # Every target creates .venv on first use and installs the project with its dev extras, so a fresh
-# clone with only python3 works. torch is pinned to the CPU build (see pyproject.toml).
+# clone with only python3 works; the ray extra too, so that `make test` runs the Ray sweep's test.
+# torch is pinned to the CPU build (see pyproject.toml).
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
@@ -10,7 +11,7 @@ STAMP := $(VENV)/.installed
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	$(BIN)/python -m pip install --quiet -e '.[dev,ray]'
 	touch $(STAMP)
 
 test: $(STAMP)
