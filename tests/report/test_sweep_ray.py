@@ -4,13 +4,18 @@ results as the local backend, bit for bit, and a restarted sweep submits only wh
 from __future__ import annotations
 
 import json
+import os
 import shutil
+import signal
+import threading
+import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import pytest
 
+from services.common.runlock import probe
 from trackshift.run import ray_backend
 from trackshift.run.sweep import main
 
@@ -82,3 +87,41 @@ def test_ray_sweep_equals_local_and_submits_only_the_missing_runs(
     submitted.clear()
     assert main([*GRID, "--backend", "ray", "--out", str(remote)]) == 0
     assert submitted == []
+
+
+def _parent_of(pid: int) -> int:
+    # /proc/<pid>/stat: "pid (comm) state ppid ..."; comm may hold spaces, so split after ")".
+    stat = Path(f"/proc/{pid}/stat").read_text()
+    return int(stat.rsplit(")", 1)[1].split()[1])
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(600)
+def test_a_task_whose_worker_dies_is_retried_and_resumes(tmp_path: Path, ray_cluster: None) -> None:
+    grid = ["--presets", "qtable", "--seeds", "1", "--transport", "inproc", "--no-report"]
+    grid += ["--train-steps", "4000", "--eval-steps", "100", "--quiet"]
+    local, remote = tmp_path / "local", tmp_path / "ray"
+    codes: list[int] = []
+    sweep = threading.Thread(
+        target=lambda: codes.append(main([*grid, "--backend", "ray", "--out", str(remote)])),
+        daemon=True,
+    )
+    sweep.start()
+    work = remote / ".ray-work" / "qtable" / "seed1"
+    up_pid = None
+    deadline = time.monotonic() + 120
+    while up_pid is None and time.monotonic() < deadline and sweep.is_alive():
+        holder = probe(work, "up")
+        if holder is not None and holder.pid and (work / "checkpoints").is_dir():
+            up_pid = holder.pid
+        time.sleep(0.05)
+    assert up_pid is not None, "the task's up never got going"
+    os.kill(_parent_of(up_pid), signal.SIGKILL)  # the Ray worker running the task
+    sweep.join(300)
+    assert not sweep.is_alive() and codes == [0], (remote / "sweep.json").read_text()
+    log = (remote / "logs" / "qtable-seed1.log").read_text()
+    assert log.count("(on ") == 2, log  # the worker log's header, once per attempt
+    assert "resuming run" in log, log
+    assert main([*grid, "--out", str(local)]) == 0
+    rel = Path("qtable") / "seed1"
+    assert _learned(remote / rel) == _learned(local / rel)

@@ -24,7 +24,8 @@ from pathlib import Path
 from typing import Any
 
 from services.common.files import atomic_write_bytes
-from trackshift.run.rundir import RESULTS
+from services.common.runlock import probe
+from trackshift.run.rundir import RESULTS, in_use
 from trackshift.run.supervisor import Child
 
 INSTALL_HINT = (
@@ -69,6 +70,12 @@ def run_on_worker(
     work = Path(work_dir)
     work.parent.mkdir(parents=True, exist_ok=True)
     log_path = work.parent / log_name
+    # A retry after the worker died: the dead worker's `up` got SIGTERM from the kernel and is
+    # saving its checkpoints; wait (bounded) until it let go of the directory, or the new `up`
+    # would refuse it as in use.
+    deadline = time.monotonic() + grace_s
+    while busy(work) and time.monotonic() < deadline:
+        time.sleep(0.2)
     child = Child(work.name, argv, log_path, stop_signal=signal.SIGINT)
     child.start(header=f"$ {shlex.join(argv)}  (on {socket.gethostname()})\n")
     try:
@@ -91,6 +98,14 @@ def run_on_worker(
         "node": socket.gethostname(),
         "truncated": truncated,
     }
+
+
+def busy(run_dir: Path) -> bool:
+    """Whether a live ``up`` or service holds ``run_dir``.
+
+    :param run_dir: a run directory on this worker
+    """
+    return probe(run_dir, "up") is not None or in_use(run_dir) is not None
 
 
 def collect_files(run_dir: Path, recordings: bool) -> tuple[dict[str, bytes], bool]:
