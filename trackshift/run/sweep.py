@@ -446,7 +446,8 @@ class Sweep:
         )
         s.status, s.t0 = "running", time.monotonic()
         if not self.cfg.quiet:
-            how = "resuming" if s.resumed else "started"
+            # A Ray task may wait in the cluster's queue for CPUs: it is submitted, not started.
+            how = "resuming" if s.resumed else "started" if work is None else "submitted"
             where = f"{s.run_dir}" if work is None else f"{work} -> {s.run_dir}"
             self.say(f"sweep: {how} {s.preset} seed {s.seed} ({s.child.describe()}) -> {where}")
 
