@@ -25,17 +25,26 @@ from typing import Any
 
 from services.common.files import atomic_write_bytes
 from services.common.runlock import probe
-from trackshift.run.rundir import RESULTS, in_use
+from trackshift.run.rundir import (
+    CONFIG,
+    EPISODES,
+    LOGS,
+    METRICS,
+    RECORDINGS,
+    RESULTS,
+    STATS,
+    in_use,
+    run_dir_of,
+)
 from trackshift.run.supervisor import Child
 
 INSTALL_HINT = (
     "--backend ray needs Ray, an optional extra: pip install 'trackshift[ray]' "
     "(or pip install 'ray>=2.61,<2.62')"
 )
-FETCH_FILES = ("config.json", "episodes.csv", "metrics.csv")
+FETCH_FILES = (CONFIG, EPISODES, METRICS)
 """The run's small files brought back to the driver (results.json is sent too, written last)."""
-FETCH_DIRS = ("stats", "logs")
-RECORDINGS = "recordings"
+FETCH_DIRS = (STATS, LOGS)
 MAX_FETCH_BYTES = 256 * 1024 * 1024
 """A task returns at most this much (a guard: Ray's object store holds it while in flight)."""
 MAX_LOG_BYTES = 1024 * 1024
@@ -266,14 +275,11 @@ class RayBackend:
             num_cpus=cpus_per_run, max_retries=max_retries, retry_exceptions=False
         )(run_on_worker)
 
-    def work_dir_of(self, preset: str, seed: int) -> Path:
-        return self.worker_dir / preset / f"seed{seed}"
-
     def start(
         self, command: list[str], up_args: list[str], preset: str, seed: int, run_dir: Path,
         log: Path,
     ) -> RayHandle:  # fmt: skip
-        work = self.work_dir_of(preset, seed)
+        work = run_dir_of(self.worker_dir, preset, seed)
         argv = [*command, *up_args, "--out", str(work)]
         with open(log, "ab") as f:
             f.write(f"$ {shlex.join(argv)}  (a Ray task)\n".encode())

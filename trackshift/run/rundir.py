@@ -53,6 +53,12 @@ RESUME_STATE = (CHECKPOINTS, SNAPSHOTS, STATE)
 """The entries a service resumes from."""
 
 
+def run_dir_of(out: Path, preset: str, seed: int) -> Path:
+    """Where a sweep's run of ``preset`` and ``seed`` lives under ``out``:
+    ``<out>/<preset>/seed<seed>`` (the driver's run directories and a Ray worker's alike)."""
+    return out / preset / f"seed{seed}"
+
+
 def is_run_dir(path: Path) -> bool:
     """Whether ``path`` holds a run, finished or partial (a results.json or a config.json)."""
     return (path / RESULTS).is_file() or (path / CONFIG).is_file()

@@ -49,7 +49,7 @@ from services.common.files import atomic_write_json
 from services.common.options import add_list, add_log_level, add_out, add_set
 from services.common.runlock import RunDirInUse, RunLock
 from services.common.runtime import STOP_SIGNALS, interrupt_once, setup_logging
-from trackshift.run.rundir import RESULTS, check_clearable, clear_run_dir, in_use
+from trackshift.run.rundir import RESULTS, check_clearable, clear_run_dir, in_use, run_dir_of
 from trackshift.run.supervisor import Child
 from trackshift.run.up import TRANSPORTS
 
@@ -313,11 +313,6 @@ def make_backend(cfg: SweepConfig) -> Backend:
     return LocalBackend()
 
 
-def run_dir_of(out: Path, preset: str, seed: int) -> Path:
-    """Where a run of the grid lives: ``<out>/<preset>/seed<seed>``."""
-    return out / preset / f"seed{seed}"
-
-
 def plan(cfg: SweepConfig) -> list[RunState]:
     """The grid in order (preset-major), each marked skipped when its results exist."""
     states = []
@@ -424,12 +419,11 @@ class Sweep:
             if self.cfg.backend == "local"
             else run_dir_of(self.cfg.work_root, s.preset, s.seed)
         )
-        if self.cfg.fresh and (s.run_dir.exists() or (work is not None and work.exists())):
+        present = [d for d in (s.run_dir, work) if d is not None and d.exists()]
+        if self.cfg.fresh and present:
             # --fresh: a partial run (no results.json) starts over; a Ray run's worker
             # directory is cleared as this machine sees it (the whole of it on one machine).
-            refused = next(
-                (r for d in (s.run_dir, work) if d and d.exists() and (r := _clear(d))), ""
-            )
+            refused = next((r for r in map(_clear, present) if r), "")
             if refused:
                 s.status, s.reason, s.exit_code = "failed", refused, None
                 self.say(f"sweep: {s.preset} seed {s.seed} failed ({refused})")
