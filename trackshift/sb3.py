@@ -29,9 +29,8 @@ import torch
 from gymnasium import spaces
 from numpy.typing import NDArray
 
-from protocol.messages import IMAGE_SHAPE
 from services.policy.network import QNetwork
-from services.policy.observation import FrameStack
+from services.policy.observation import FrameStack, Observation
 
 try:
     from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
@@ -55,8 +54,8 @@ class GrayStack(gym.ObservationWrapper[NDArray[np.uint8], np.int64, NDArray[np.u
 
     def __init__(self, env: gym.Env[NDArray[np.uint8], np.int64], k: int = 3) -> None:
         super().__init__(env)
-        self.stack = np.zeros((k, IMAGE_SHAPE[0], IMAGE_SHAPE[1]), dtype=np.uint8)
-        self.observation_space = spaces.Box(0, 255, self.stack.shape, dtype=np.uint8)
+        self.stack = FrameStack(k)
+        self.observation_space = spaces.Box(0, 255, self.stack.frames.shape, dtype=np.uint8)
         self._fill = True
 
     def reset(
@@ -66,14 +65,13 @@ class GrayStack(gym.ObservationWrapper[NDArray[np.uint8], np.int64, NDArray[np.u
         return super().reset(seed=seed, options=options)
 
     def observation(self, observation: NDArray[np.uint8]) -> NDArray[np.uint8]:
-        gray = FrameStack.gray(observation)
+        obs = Observation(observation, None)  # the stack reads only the image
         if self._fill:
-            self.stack[:] = gray
+            self.stack.reset(obs)
             self._fill = False
         else:
-            self.stack[:-1] = self.stack[1:]
-            self.stack[-1] = gray
-        return self.stack.copy()
+            self.stack.push(obs)
+        return self.stack.frames.copy()
 
 
 class QNetworkFeatures(BaseFeaturesExtractor):
