@@ -23,6 +23,7 @@ import numpy as np
 
 from services.common.config_file import ConfigError
 from services.learner.registry import Registry
+from services.policy.observation import FrameStack
 
 SIGNALS = ("reward", "loss", "luma")
 """The scalars a detector may watch: the step's reward, the update's loss (a deep agent's mean
@@ -56,8 +57,6 @@ class StepSignal:
 def mean_luma(image: np.ndarray) -> float:
     """The mean luma of a uint8 (5, 100, 3) RGB image, with the weights the agents' grey frames
     use (``services.policy.observation.FrameStack.gray``)."""
-    from services.policy.observation import FrameStack
-
     return float(FrameStack.gray(image).mean())
 
 

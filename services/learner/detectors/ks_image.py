@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from services.common.config_file import ConfigError
-from services.learner.checks import check_int, check_number
+from services.learner.checks import check_number
 from services.learner.detectors.base import register
 from services.learner.detectors.windows import TwoWindowDetector
 
@@ -84,9 +84,7 @@ class KSImage(TwoWindowDetector):
     @classmethod
     def check_config(cls, values: Mapping[str, Any]) -> None:
         s = KSImageSettings(**values)
-        check_int("ks_window", s.ks_window, 10, 100_000)
-        check_int("ks_thin", s.ks_thin, 1, 100_000)
-        check_int("ks_stride", s.ks_stride, 1, 100_000)
+        cls.check_windows("ks", s.ks_window, s.ks_thin, s.ks_stride)
         alpha = check_number("ks_alpha", s.ks_alpha)
         if not 0 < alpha < 1:
             raise ConfigError.of_field("ks_alpha", f"must be in (0, 1), got {alpha}")

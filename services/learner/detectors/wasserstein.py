@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from services.common.config_file import ConfigError
-from services.learner.checks import check_int, check_number
+from services.learner.checks import check_number
 from services.learner.detectors.base import check_signal, register
 from services.learner.detectors.windows import TwoWindowDetector
 
@@ -64,9 +64,7 @@ class Wasserstein(TwoWindowDetector):
     def check_config(cls, values: Mapping[str, Any]) -> None:
         s = WassersteinSettings(**values)
         check_signal("wd_signal", s.wd_signal)
-        check_int("wd_window", s.wd_window, 10, 100_000)
-        check_int("wd_thin", s.wd_thin, 1, 100_000)
-        check_int("wd_stride", s.wd_stride, 1, 100_000)
+        cls.check_windows("wd", s.wd_window, s.wd_thin, s.wd_stride)
         if check_number("wd_threshold", s.wd_threshold) <= 0:
             raise ConfigError.of_field("wd_threshold", f"must be > 0, got {s.wd_threshold}")
 

@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from services.learner.checks import check_int
 from services.learner.detectors.base import (
     Detector,
     StepSignal,
@@ -45,6 +46,16 @@ class TwoWindowDetector(Detector):
         """Steps since the last kept sample (a sample is kept when it reaches ``thin``)."""
         self.fresh = 0
         """Recent samples kept since the last test."""
+
+    @staticmethod
+    def check_windows(prefix: str, window: int, thin: int, stride: int) -> None:
+        """Check the scheme's three config keys, named ``<prefix>_window`` and so on.
+
+        :raises ConfigError: naming the bad key.
+        """
+        check_int(f"{prefix}_window", window, 10, 100_000)
+        check_int(f"{prefix}_thin", thin, 1, 100_000)
+        check_int(f"{prefix}_stride", stride, 1, 100_000)
 
     def shifted(self, reference: np.ndarray, recent: np.ndarray) -> bool:
         """Whether ``recent`` differs from ``reference`` (equal lengths)."""
