@@ -160,10 +160,16 @@ def _check_image(field_name: str, image: Any) -> np.ndarray:
     return image
 
 
-def _topdown(x: float, y: float) -> tuple[float, float]:
+def topdown(x: float, y: float) -> tuple[float, float]:
+    """A world point (metres) as a top-down view stores it."""
     # Rerun's 2D views have y pointing down; storing -y shows the map with y up, so the zero
     # track's counter-clockwise lap also looks counter-clockwise.
     return (float(x), -float(y))
+
+
+def topdown_strip(xy: np.ndarray) -> np.ndarray:
+    """A world polyline, shape (N, 2) metres, as a top-down view stores it (see `topdown`)."""
+    return np.column_stack([xy[:, 0], -xy[:, 1]]).astype(np.float32)
 
 
 class RunRecorder:
@@ -444,7 +450,7 @@ class RunRecorder:
                         f"{state.image_shape}"
                     )
                 self._eval_series(name, "camera", _image_columns).append(step, img.copy())
-            xy = _topdown(pose[0], pose[1])
+            xy = topdown(pose[0], pose[1])
             self._eval_series(name, "topdown/robot", _point_columns).append(step, xy)
             last = state.last_xy
             if last is not None and math.dist(last, xy) <= _RESET_JUMP_M:
@@ -625,10 +631,11 @@ class RunRecorder:
         state.track_logged = True
 
     def _log_strip(self, entity: str, xy: np.ndarray) -> None:
-        strip = np.column_stack([xy[:, 0], -xy[:, 1]]).astype(np.float32)
         self._log(
             entity,
-            rr.LineStrips2D([strip], radii=_LINE_RADIUS_M, colors=[_TRACK_COLOUR], draw_order=0.0),
+            rr.LineStrips2D(
+                [topdown_strip(xy)], radii=_LINE_RADIUS_M, colors=[_TRACK_COLOUR], draw_order=0.0
+            ),
             static=True,
         )
 

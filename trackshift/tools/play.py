@@ -156,12 +156,14 @@ class _Recording:
     def __init__(self, path: Path, env: LineFollowerEnv, policy: Policy) -> None:
         import rerun as rr
 
+        from services.evaluator.recording import topdown, topdown_strip
+
         self.rr = rr
+        self.topdown = topdown
         self.stream: rr.RecordingStream = rr.RecordingStream("trackshift-play")
         self.stream.save(path)
         self.path = path
-        pts = env.track.points
-        strip = np.column_stack([pts[:, 0], -pts[:, 1]]).astype(np.float32)  # y up, as in `view`
+        strip = topdown_strip(env.track.points)  # y up, as the run's recordings show it
         self.stream.log("topdown/track", rr.LineStrips2D([strip], radii=0.0125), static=True)
         self.stream.log("policy", rr.TextDocument(f"{policy!r} on {env.track.name}"), static=True)
 
@@ -183,7 +185,7 @@ class _Recording:
                 s.log("deviation", rr.Scalars(rec.deviation))
         s.log("camera", rr.Image(obs))
         x, y, _ = info["pose"]
-        s.log("topdown/robot", rr.Points2D([[x, -y]], radii=0.05))
+        s.log("topdown/robot", rr.Points2D([self.topdown(x, y)], radii=0.05))
 
     def close(self) -> None:
         self.stream.flush()
