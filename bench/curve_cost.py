@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import resource
 import subprocess
 import sys
 import tempfile
@@ -26,15 +25,13 @@ from typing import Any
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench.machine import describe, git_state, load
+from bench.up_run import children_cpu_s
+from services.common.options import add_list
+from services.learner.presets import PRESETS
 
 REPO = Path(__file__).resolve().parents[1]
 LEARNED = ("reward_per_step", "sum_reward", "line_losses")
 """The transfer matrix's entries that depend on what was learned."""
-
-
-def _children_cpu_s() -> float:
-    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
-    return usage.ru_utime + usage.ru_stime
 
 
 def one_run(
@@ -46,9 +43,9 @@ def one_run(
             "--out", str(out), "--quiet"]  # fmt: skip
     if not curve:
         argv += ["--set", "learner.snapshot_period=0"]
-    t0, cpu0 = time.perf_counter(), _children_cpu_s()
+    t0, cpu0 = time.perf_counter(), children_cpu_s()
     proc = subprocess.run(argv, cwd=REPO, capture_output=True, text=True, timeout=7200)
-    wall, cpu = time.perf_counter() - t0, _children_cpu_s() - cpu0
+    wall, cpu = time.perf_counter() - t0, children_cpu_s() - cpu0
     if proc.returncode != 0:
         raise SystemExit(f"{' '.join(argv)} exited {proc.returncode}:\n{proc.stderr[-2000:]}")
     results = json.loads((out / "results.json").read_text())
@@ -91,13 +88,13 @@ def measure(preset: str, train_steps: int, eval_steps: int, repeats: int) -> dic
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--presets", default="qtable,dqn-er", help="comma-separated presets")
+    add_list(parser, "--presets", choices=tuple(PRESETS), help="presets (default qtable,dqn-er)")
     parser.add_argument("--train-steps", type=int, default=10_000, help="per sub-task")
     parser.add_argument("--eval-steps", type=int, default=5_000, help="per frozen policy")
     parser.add_argument("--repeats", type=int, default=2, help="pairs of runs per preset")
     args = parser.parse_args()
     doc: dict[str, Any] = {"machine": describe(), "git": git_state(), "pieces": []}
-    for preset in [p for p in args.presets.split(",") if p]:
+    for preset in args.presets or ["qtable", "dqn-er"]:
         before = load()
         piece = measure(preset, args.train_steps, args.eval_steps, args.repeats)
         piece["load_before"], piece["load_after"] = before, load()

@@ -78,7 +78,8 @@ def _service_pids(run_dir: Path) -> dict[str, int]:
     return pids
 
 
-def _children_cpu_s() -> float:
+def children_cpu_s() -> float:
+    """CPU seconds (user + system) of this process's reaped children so far."""
     ru = resource.getrusage(resource.RUSAGE_CHILDREN)
     return ru.ru_utime + ru.ru_stime
 
@@ -120,7 +121,7 @@ def run_up(
     out["eval_steps_per_policy"] = spec.eval_steps
     out["command"] = " ".join(["trackshift", *argv[3:]])
     t0 = time.perf_counter()
-    cpu0 = _children_cpu_s()
+    cpu0 = children_cpu_s()
     proc = subprocess.Popen(argv, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     spies: dict[str, subprocess.Popen[bytes]] = {}
     try:
@@ -138,7 +139,7 @@ def run_up(
             stdout, _ = proc.communicate()
         out["error"] = f"timed out after {timeout_s:.0f} s"
     finally:
-        cpu1 = _children_cpu_s()  # before the spies are reaped: their CPU is not the run's
+        cpu1 = children_cpu_s()  # before the spies are reaped: their CPU is not the run's
         for spy in spies.values():
             try:
                 spy.wait(timeout=30)
