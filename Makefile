@@ -1,5 +1,6 @@
 # Every target creates .venv on first use and installs the project with its dev extras, so a fresh
-# clone with only python3 works; the ray extra too, so that `make test` runs the Ray sweep's test.
+# clone with only python3 works; the ray and ros2 extras too, so that `make test` runs the Ray
+# sweep's and the ROS 2 bridge's tests.
 # torch is pinned to the CPU build (see pyproject.toml).
 PYTHON ?= python3
 VENV := .venv
@@ -11,7 +12,7 @@ STAMP := $(VENV)/.installed
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[dev,ray]'
+	$(BIN)/python -m pip install --quiet -e '.[dev,ray,ros2]'
 	touch $(STAMP)
 
 test: $(STAMP)

@@ -33,6 +33,11 @@ COMMANDS: dict[str, tuple[str, str, str]] = {
     "play": ("trackshift.tools.play", "main", "run a trained policy in the env, reward per step"),
     "router": ("trackshift.tools.router", "main", "run a Zenoh router for multi-host deployments"),
     "bench": ("trackshift.tools.bench", "main", "benchmarks: simulator, Zenoh, end to end"),
+    "ros2-bridge": (
+        "trackshift.ros2.node",
+        "main",
+        "bridge a run and a ROS 2 graph over rmw_zenoh (topics; a robot as the env)",
+    ),
     "health": (
         "trackshift.tools.health",
         "main",
