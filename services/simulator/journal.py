@@ -78,8 +78,17 @@ def checkpoint_name(step: int, seq: int) -> str:
     return f"sim-train-{step:09d}-{seq:09d}.safetensors"
 
 
-def _checkpoints(state_dir: Path) -> list[tuple[int, Path]]:
-    """The training env's checkpoints by pending frame seq.
+def checkpoint_position(path: Path) -> tuple[int, int] | None:
+    """(step, pending frame seq) of a checkpoint named by :func:`checkpoint_name`, None for a
+    file of another name."""
+    parts = path.stem.split("-")
+    if len(parts) == 4 and parts[2].isdigit() and parts[3].isdigit():
+        return int(parts[2]), int(parts[3])
+    return None
+
+
+def _checkpoints(state_dir: Path) -> list[tuple[int, int, Path]]:
+    """The training env's checkpoints as (pending frame seq, step, path), by seq.
 
     :raises StateFileError: the directory holds an older build's pickled checkpoint.
     """
@@ -87,16 +96,23 @@ def _checkpoints(state_dir: Path) -> list[tuple[int, Path]]:
         statefile.refuse_legacy(legacy)
     found = []
     for path in state_dir.glob(CHECKPOINT_GLOB):
-        parts = path.stem.split("-")
-        if len(parts) == 4 and parts[2].isdigit() and parts[3].isdigit():
-            found.append((int(parts[3]), path))
+        position = checkpoint_position(path)
+        if position is not None:
+            found.append((position[1], position[0], path))
     return sorted(found)
 
 
 def latest_checkpoint(state_dir: Path) -> Path | None:
     """The newest training-env checkpoint, or None."""
     found = _checkpoints(state_dir)
-    return found[-1][1] if found else None
+    return found[-1][2] if found else None
+
+
+def latest_position(state_dir: Path) -> tuple[int, int] | None:
+    """(step, pending frame seq) of the newest training-env checkpoint in ``state_dir`` (which
+    may not exist), or None."""
+    found = _checkpoints(state_dir) if state_dir.is_dir() else []
+    return (found[-1][1], found[-1][0]) if found else None
 
 
 def write_checkpoint(state_dir: Path, runner: EnvRunner) -> Path:
@@ -165,10 +181,10 @@ def regenerate(state_dir: Path, from_seq: int, upto_seq: int) -> list[Message]:
     actions after it give back exactly the frames and sub-task events that were published, so a
     peer that restarts from an old checkpoint of its own can catch up however far behind it is.
 
-    :raises ValueError: no checkpoint reaches back to ``from_seq``, or the log jumps before
-        ``upto_seq``; a `StateFileError` (one) when the checkpoint or the log is damaged.
+    :raises ValueError: no checkpoint reaches back to ``from_seq``, or the log jumps or ends
+        before ``upto_seq``; a `StateFileError` (one) when the checkpoint or the log is damaged.
     """
-    older = [path for seq, path in _checkpoints(state_dir) if seq <= from_seq]
+    older = [path for seq, _, path in _checkpoints(state_dir) if seq <= from_seq]
     if not older:
         raise ValueError(f"no checkpoint of the train env reaches back to frame {from_seq}")
     runner = read_runner(older[-1])
@@ -176,4 +192,9 @@ def regenerate(state_dir: Path, from_seq: int, upto_seq: int) -> list[Message]:
     if replayed.jump is not None:
         at, seq = replayed.jump
         raise ValueError(f"the action log jumps from frame {at} to {seq}")
+    end = runner.pending
+    if end is not None and end.seq < upto_seq:
+        # Served short, the peer would wait for frames that never come.
+        raise ValueError(f"the action log ends at frame {end.seq}, before frame {upto_seq} "
+                         "(lost or truncated)")  # fmt: skip
     return replayed.messages

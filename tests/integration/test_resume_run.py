@@ -27,7 +27,7 @@ from services.common import statefile
 from services.common.config_file import ConfigError
 from services.common.statefile import EVALUATOR_FILE, LEARNER_FILE
 from services.policy.snapshot import SNAPSHOT_FORMAT
-from services.simulator.journal import CHECKPOINT_GLOB
+from services.simulator.journal import ACTION_LOG, CHECKPOINT_GLOB, ActionLog
 from tests.integration.conftest import ROOT, load_results, run_cli
 from trackshift.experiment import resolve_experiment
 from trackshift.run.rundir import clear_run_dir, document_differences, resume_experiment
@@ -210,6 +210,30 @@ def test_a_partial_run_with_snapshots_of_an_older_format_is_refused(tmp_path: Pa
         resume_experiment(run_dir, _experiment())
     assert str(e.value).endswith("(written by an older build); rerun with --fresh")
     (run_dir / "snapshots" / "v00000.snap").write_bytes(b"garbage")  # the learner's to count
+    assert resume_experiment(run_dir, _experiment())[1]
+
+
+def test_a_partial_run_whose_learner_cannot_catch_up_is_refused(tmp_path: Path) -> None:
+    run_dir = tmp_path / "run"
+    (run_dir / "state").mkdir(parents=True)
+    (run_dir / "config.json").write_text(json.dumps(_experiment().document))
+    # only the names are read: the simulator at step 500, the learner's checkpoint gone
+    (run_dir / "state" / "sim-train-000000000-000000000.safetensors").write_bytes(b"")
+    (run_dir / "state" / "sim-train-000000500-000000517.safetensors").write_bytes(b"")
+    with pytest.raises(ConfigError, match=r"learner's checkpoint .* missing") as e:
+        resume_experiment(run_dir, _experiment())
+    assert "step 500 and its action log (state/sim-actions.log) holds 0 actions" in str(e.value)
+    log = ActionLog(run_dir / "state" / ACTION_LOG)
+    for seq in range(499):
+        log.append(seq, 4)
+    with pytest.raises(ConfigError, match="holds 499 actions"):
+        resume_experiment(run_dir, _experiment())
+    log.append(499, 4)  # the whole log: every frame since step 0 can be made again
+    log.close()
+    assert resume_experiment(run_dir, _experiment())[1]
+    (run_dir / "state" / ACTION_LOG).unlink()
+    (run_dir / LEARNER_FILE).parent.mkdir()
+    (run_dir / LEARNER_FILE).write_bytes(b"")  # the learner resumes near the simulator
     assert resume_experiment(run_dir, _experiment())[1]
 
 

@@ -66,3 +66,18 @@ def test_regenerate_refuses_a_frame_older_than_every_checkpoint(tmp_path) -> Non
     )
     with pytest.raises(ValueError, match="reaches back"):
         regenerate(tmp_path, 0, runner.seq)
+
+
+def test_regenerate_refuses_a_log_that_ends_before_the_live_frame(tmp_path) -> None:
+    runner = EnvRunner("train", [Phase("straight", named_world("default"), 50)], 1)
+    runner.start()
+    (tmp_path / checkpoint_name(0, runner.pending.seq)).write_bytes(dump_runner(runner))
+    log = ActionLog(tmp_path / ACTION_LOG)
+    for step in range(10):
+        if step < 5:  # the rest of the log lost
+            log.append(runner.pending.seq, 2)
+        runner.apply(2)
+    log.close()
+    with pytest.raises(ValueError, match=r"ends at frame 5, before frame 10 \(lost or trunc"):
+        regenerate(tmp_path, 0, runner.seq)
+    assert len([m for m in regenerate(tmp_path, 0, 5) if isinstance(m, Frame)]) == 6

@@ -172,7 +172,9 @@ def resume_experiment(
     :returns: (experiment, whether a partial run is resumed)
     :raises ConfigError: the directory holds another experiment (the differences named), a run's
         files without a config.json, a realtime run, a run with several training envs, or one
-        whose snapshots are of another format (:func:`check_snapshots`).
+        whose snapshots are of another format (:func:`check_snapshots`), or one whose learner
+        must start over where the simulator can no longer make its frames
+        (:func:`check_learner_can_catch_up`).
     """
     from trackshift.experiment import resolve_experiment
 
@@ -208,7 +210,36 @@ def resume_experiment(
             "checkpoints); rerun with --fresh"
         )
     check_snapshots(run_dir)
+    check_learner_can_catch_up(run_dir)
     return stored, True
+
+
+def check_learner_can_catch_up(run_dir: Path) -> None:
+    """Refuse a partial run whose learner checkpoint is gone while the simulator's is past step
+    0 and its action log too short to make every frame since step 0 again: the learner would
+    start over at frame 0, the simulator could serve it only from its newest checkpoint, and
+    the run would stall at its first step. (A learner checkpoint behind the simulator's by a
+    period is normal, a kill between the two writes: the log holds that period.)
+
+    :param run_dir: the run directory.
+    :raises ConfigError: naming the missing file, the simulator's step and the log's length.
+    """
+    from services.common.statefile import LEARNER_FILE
+    from services.simulator.journal import ACTION_LOG, ActionLog, latest_position
+
+    state = run_dir / STATE
+    position = latest_position(state)
+    if position is None or (run_dir / LEARNER_FILE).exists():
+        return
+    step = position[0]
+    logged = len(ActionLog.read(state / ACTION_LOG))
+    if logged < step:
+        raise ConfigError(
+            f"{run_dir}: the learner's checkpoint ({LEARNER_FILE}) is missing, so the learner "
+            f"would start over at step 0, but the simulator's newest checkpoint is at step "
+            f"{step} and its action log ({STATE}/{ACTION_LOG}) holds {logged} actions, too few "
+            "to make the frames since step 0 again; rerun with --fresh"
+        )
 
 
 def check_snapshots(run_dir: Path) -> None:
@@ -242,22 +273,22 @@ def check_snapshots(run_dir: Path) -> None:
 def resume_note(run_dir: Path, exp: Experiment) -> str:
     """One line on where a resumed run picks up (the simulator's checkpoint and action log)."""
     from services.common.statefile import EVALUATOR_FILE, LEARNER_FILE
-    from services.simulator.journal import ACTION_LOG, ActionLog, latest_checkpoint
+    from services.simulator.journal import ACTION_LOG, ActionLog, latest_position
 
     total = sum(t.steps for t in exp.sim.schedule.subtasks)
     head = f"trackshift up: resuming run {exp.run_id} in {run_dir}"
-    ckpt = latest_checkpoint(run_dir / STATE) if (run_dir / STATE).is_dir() else None
-    if ckpt is None:
+    position = latest_position(run_dir / STATE)
+    if position is None:
         return f"{head}: no checkpoint yet, training starts at step 0 of {total}"
-    _, _, step, seq = ckpt.stem.split("-")
-    logged = sum(1 for s, _ in ActionLog.read(run_dir / STATE / ACTION_LOG) if s >= int(seq))
-    where = int(step) + logged
+    step, seq = position
+    logged = sum(1 for s, _ in ActionLog.read(run_dir / STATE / ACTION_LOG) if s >= seq)
+    where = step + logged
     files = (("learner", LEARNER_FILE), ("evaluator", EVALUATOR_FILE))
     others = [name for name, path in files if (run_dir / path).is_file()]
     them = f"; the {' and the '.join(others)} from their own checkpoints" if others else ""
     return (
         f"{head}: training from step {where} of {total} (simulator checkpoint at step "
-        f"{int(step)} + {logged} logged actions){them}"
+        f"{step} + {logged} logged actions){them}"
     )
 
 
