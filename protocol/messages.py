@@ -362,8 +362,9 @@ class SubtaskEvent(Message):
     :param env: env id.
     :param kind: ``"start"`` (sub-task begins), ``"end"`` (its last frame was sent) or
         ``"schedule_done"`` (no sub-task follows).
-    :param index: sub-task index (0-based); for ``schedule_done``, the number of sub-tasks run.
-    :param track: the sub-task's track name ("" for ``schedule_done``).
+    :param index: sub-task index (0-based); ``schedule_done`` carries the last sub-task's index,
+        track, steps and overrides.
+    :param track: the sub-task's track name.
     :param steps: the sub-task's length in training steps.
     :param overrides: world overrides of the sub-task (JSON object).
     :param at_step: the env's ``step`` counter when the event happened.
@@ -538,12 +539,15 @@ class LearnerStats(Message):
     :param detections: with ``boundaries = "detected"``, the steps at which the learner detected
         a sub-task shift (the latest 1,000, increasing), else empty; None from a sender that
         predates the field (optional on the wire).
+    :param revisits: with ``recognise = true``, each return to an earlier task the learner
+        recognised as ``[step, task, earlier task]`` (the latest 1,000, steps increasing,
+        earlier < task); None from a learner that does not recognise tasks (optional).
     """
 
     SCHEMA: ClassVar[str] = "trackshift.learner_stats"
     VERSION: ClassVar[int] = 1
     MAX_BYTES: ClassVar[int] = 256 * 1024
-    OPTIONAL: ClassVar[frozenset[str]] = frozenset({"detections"})
+    OPTIONAL: ClassVar[frozenset[str]] = frozenset({"detections", "revisits"})
 
     step: int
     subtask: int
@@ -555,6 +559,7 @@ class LearnerStats(Message):
     recent_returns: list[float]
     rejected: dict[str, int]
     detections: list[int] | None = None
+    revisits: list[list[int]] | None = None
 
     def __post_init__(self) -> None:
         _int("step", self.step)
@@ -578,6 +583,18 @@ class LearnerStats(Message):
                 _int("detections", step)
             if any(a >= b for a, b in itertools.pairwise(self.detections)):
                 raise _bad("detections", "steps must increase")
+        if self.revisits is not None:
+            if type(self.revisits) is not list or len(self.revisits) > 1000:
+                raise _bad("revisits", "expected a list of at most 1000 [step, task, earlier]")
+            for item in self.revisits:
+                if type(item) is not list or len(item) != 3:
+                    raise _bad("revisits", "expected [step, task, earlier] triples")
+                for value in item:
+                    _int("revisits", value)
+                if item[2] >= item[1]:
+                    raise _bad("revisits", "the earlier task must precede the task")
+            if any(a[0] >= b[0] for a, b in itertools.pairwise(self.revisits)):
+                raise _bad("revisits", "steps must increase")
 
 
 @dataclass(frozen=True)

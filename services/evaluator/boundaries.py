@@ -21,6 +21,7 @@ def boundary_scores(
     true_steps: Sequence[int],
     detected_steps: Sequence[int],
     total_steps: int,
+    revisits: Sequence[Sequence[int]] | None = None,
 ) -> dict[str, Any]:
     """The ``boundaries`` object of ``results.json``.
 
@@ -29,6 +30,8 @@ def boundary_scores(
     :param true_steps: the true shifts' steps, increasing.
     :param detected_steps: the learner's detections' steps, increasing.
     :param total_steps: the schedule's steps (the learner's count at its end), > 0.
+    :param revisits: with ``recognise``, the learner's recognised returns as [step, task,
+        earlier task] (kept as ``revisits``); None for a learner that does not recognise.
     :raises ValueError: steps not increasing, or a non-positive total.
     """
     if total_steps <= 0:
@@ -47,7 +50,7 @@ def boundary_scores(
             {"step": start, "delay": None if hit is None else hit - start, "missed": hit is None}
         )
     false_alarms = sum(1 for d in detected_steps if d not in used)
-    return {
+    scores: dict[str, Any] = {
         "mode": mode,
         "detector": detector,
         "true_steps": list(true_steps),
@@ -57,3 +60,6 @@ def boundary_scores(
         "false_alarms": false_alarms,
         "false_alarms_per_100k": false_alarms * 100_000 / total_steps,
     }
+    if revisits is not None:
+        scores["revisits"] = [list(r) for r in revisits]
+    return scores

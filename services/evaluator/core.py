@@ -136,6 +136,9 @@ class EvaluatorCore:
         """The evaluation running, if any."""
         self.detections: set[int] = set()
         """The learner's detected shifts (``LearnerStats.detections``), every one reported."""
+        self.revisits: set[tuple[int, int, int]] | None = None
+        """The learner's recognised returns (``LearnerStats.revisits``), None until a learner
+        that recognises tasks reports."""
         self.cell: Cell | None = None
         self.recorder: RunRecorder | None = None
         self.unreadable_tracks: set[str] = set()
@@ -303,6 +306,10 @@ class EvaluatorCore:
         """The learner's periodic figures, for the recording and ``metrics.csv``."""
         if stats.detections is not None:
             self.detections.update(stats.detections)
+        if stats.revisits is not None:
+            if self.revisits is None:
+                self.revisits = set()
+            self.revisits.update((r[0], r[1], r[2]) for r in stats.revisits)
         if self.recorder is not None:
             self.recorder.log_learner_stats(stats.step, stats.epsilon, stats.loss)
         self._metrics_row(learner_row(stats, self._track_of(stats.subtask)))
@@ -783,9 +790,10 @@ class EvaluatorCore:
                 ends.append(total)
         if not ends or ends[-1] <= 0:
             return {}
+        revisits = None if self.revisits is None else [list(r) for r in sorted(self.revisits)]
         scores = boundary_scores(self.settings.boundaries, self.settings.detector,
                                  [e + 1 for e in ends[:-1]], sorted(self.detections),
-                                 ends[-1])  # fmt: skip
+                                 ends[-1], revisits)  # fmt: skip
         return {"boundaries": scores}
 
     def _train_wall_s(self) -> float:

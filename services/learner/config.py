@@ -128,6 +128,12 @@ class LearnerConfig:
     rewards, losses and images; the task index counts its detections) or "none" (the hooks run
     once, for task 0, at the start). The "subtask_end" snapshots the evaluator scores are taken
     at the true sub-task ends in every mode (docs/METHODS.md, "Task-free boundaries")."""
+    recognise: bool = False
+    """With ``boundaries = "detected"`` and a two-window detector ("ks-image", "wasserstein"):
+    once the reference window after a detection is full, compare it with each earlier task's
+    reference by the detector's own test, and call a match a return to that task (the agent's
+    ``on_subtask_revisit``: a memory per task folds the new task's partition into the earlier
+    one). False (the default): every detection starts a new task."""
     detector: str = "page-hinkley"
     """With ``boundaries = "detected"``: the shift detector, a key of
     ``detectors.DETECTORS``: "page-hinkley", "ks-image" or "wasserstein". Its own settings are
@@ -224,6 +230,18 @@ class LearnerConfig:
             if key not in _declared(detector.settings):
                 raise ConfigError.of_field(key, f"not a setting of detector {self.detector!r}")
         detector.check_config(self.detector_settings)
+        if not isinstance(self.recognise, bool):
+            raise ConfigError.of_field(
+                "recognise", f"must be true or false, got {self.recognise!r}"
+            )
+        if self.recognise and self.boundaries != "detected":
+            raise ConfigError.of_field("recognise", "used only with boundaries = 'detected'")
+        if self.recognise and not _recognises(detector):
+            raise ConfigError.of_field(
+                "recognise",
+                f"detector {self.detector!r} keeps no reference window to recognise a task by; "
+                "use ks-image or wasserstein",
+            )
         if not isinstance(self.act_first, bool):
             raise ConfigError.of_field(
                 "act_first", f"must be true or false, got {self.act_first!r}"
@@ -265,6 +283,13 @@ def _detectors() -> Mapping[str, type[Detector]]:
     from services.learner.detectors import DETECTORS
 
     return DETECTORS
+
+
+def _recognises(detector: type[Detector]) -> bool:
+    """Whether ``detector`` keeps a reference window to recognise a task by."""
+    from services.learner.detectors.windows import TwoWindowDetector
+
+    return issubclass(detector, TwoWindowDetector)
 
 
 def _declared(settings: type[Any] | None) -> list[str]:

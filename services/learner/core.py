@@ -59,6 +59,8 @@ from services.common.peers import Emit, Peers
 from services.common.runtime import write_service_stats
 from services.learner.agents import make_agent
 from services.learner.detectors import Detector, StepSignal, make_detector, mean_luma
+from services.learner.detectors.windows import TwoWindowDetector
+from services.learner.recognition import Recogniser
 from services.learner.settings import LearnerSettings
 from services.policy.observation import Observation
 
@@ -156,6 +158,7 @@ class LearnerCore:
             if self.boundaries == "detected"
             else None
         )
+        self.recogniser = self._make_recogniser()
         self.task = -1
         """The agent's task index, as its hooks were told (announced: the frames' sub-task)."""
         self.detections: list[int] = []
@@ -383,6 +386,25 @@ class LearnerCore:
             self.agent.on_subtask_end(self.task)
             self.task += 1
             self.agent.on_subtask_start(self.task)
+            if self.recogniser is not None:
+                self.recogniser.started(self.task)
+        if self.recogniser is not None:
+            decided = self.recogniser.check(step)
+            if decided is not None:
+                task, earlier = decided
+                if earlier is None:
+                    self.log.info("task %d at step %d: a setting not seen before", task, step)
+                else:
+                    self.log.info("task %d at step %d: a return to task %d", task, step, earlier)
+                    self.agent.on_subtask_revisit(task, earlier)
+
+    def _make_recogniser(self) -> Recogniser | None:
+        """The recogniser of ``[learner] recognise`` (its config checked: a two-window
+        detector), else None."""
+        if not self.settings.config.recognise:
+            return None
+        assert isinstance(self.detector, TwoWindowDetector)
+        return Recogniser(self.detector)
 
     def _periodic_after(self, step: int) -> int:
         """The first multiple of ``snapshot_period`` after ``step``; 0 when the period is 0."""
@@ -459,19 +481,26 @@ class LearnerCore:
             recent_returns=list(self.recent_returns),
             rejected=self.rejects.as_dict(),
             detections=self.detections[-MAX_STATS_DETECTIONS:],
+            revisits=None
+            if self.recogniser is None
+            else [list(r) for r in self.recogniser.revisits[-MAX_STATS_DETECTIONS:]],
         )
 
     def boundaries_stats(self) -> dict[str, Any]:
         """What drove the agent's hooks, for ``stats/learner.json``: the mode, the detector, the
-        agent's task index, and every detection's step (with the signals it refused)."""
+        agent's task index, every detection's step (with the signals it refused) and, when it
+        recognises tasks, the returns it found."""
         d = self.detector
-        return {
+        stats: dict[str, Any] = {
             "mode": self.boundaries,
             "detector": None if d is None else d.name,
             "task": self.task,
             "detected_steps": list(self.detections),
             "rejected_signals": 0 if d is None else d.rejected,
         }
+        if self.recogniser is not None:  # [step, task, earlier task] of each recognised return
+            stats["revisits"] = [list(r) for r in self.recogniser.revisits]
+        return stats
 
     # -- snapshots and checkpoints ------------------------------------------------------------
     def _snapshot(self, reason: AnnounceReason) -> None:
@@ -518,6 +547,7 @@ class LearnerCore:
             "task": self.task,
             "detections": list(self.detections),
             "detector": None if self.detector is None else self.detector.state_dict(),
+            "recognition": None if self.recogniser is None else self.recogniser.state_dict(),
         }
         state = {"run": self._fingerprint(), "driver": driver, "agent": self.agent.state_dict()}
         statefile.save(self.run_dir / statefile.LEARNER_FILE, "learner", state)
@@ -564,7 +594,7 @@ class LearnerCore:
             episode_return = expect(driver["episode_return"], float, "driver.episode_return")
             raw = expect(driver["command"], (list, type(None)), "driver.command")
             command = None if raw is None else Command.of(self.envs[0].env_id, *raw)
-            task, detections, detector = self._boundaries_of(driver)
+            task, detections, detector, recognition = self._boundaries_of(driver)
         except statefile.RESTORE_ERRORS as exc:
             raise statefile.refuse(label, f"not a learner checkpoint ({exc})") from None
         if state["run"] != self._fingerprint():
@@ -579,6 +609,8 @@ class LearnerCore:
         self.task, self.detections = task, detections
         if self.detector is not None and detector is not None:
             self.detector.load_state_dict(detector)
+        if self.recogniser is not None and recognition is not None:
+            self.recogniser.load_state_dict(recognition)
         self.next_periodic = self._periodic_after(self.step)
         self.recent_returns.clear()
         self.recent_returns.extend(returns)
@@ -589,17 +621,17 @@ class LearnerCore:
         env.need = NEED_STEP if command is not None else NEED_FIRST
         env.state_seq = self.last_seq
 
-    def _boundaries_of(self, driver: dict[str, Any]) -> tuple[int, list[int], Any]:
-        """The task index, detections and detector state of a checkpoint's driver (a
-        checkpoint from before them: task = the sub-task, none detected; its agent's config
-        then tells whether it may be resumed).
+    def _boundaries_of(self, driver: dict[str, Any]) -> tuple[int, list[int], Any, Any]:
+        """The task index, detections, detector state and recognition state of a checkpoint's
+        driver (a checkpoint from before them: task = the sub-task, none detected; its agent's
+        config then tells whether it may be resumed).
 
         :raises ValueError: malformed, or a detector's state missing where one detects.
         """
         expect = statefile.expect
         raw = driver.get("boundaries")
         if raw is None:
-            return expect(driver.get("subtask"), int, "driver.subtask"), [], None
+            return expect(driver.get("subtask"), int, "driver.subtask"), [], None, None
         b = statefile.expect_dict(raw, ("task", "detections", "detector"), "driver.boundaries")
         task = expect(b["task"], int, "driver.boundaries.task")
         detections = expect(b["detections"], list, "driver.boundaries.detections")
@@ -613,7 +645,15 @@ class LearnerCore:
             probe = make_detector(self.settings.config.detector,
                                   self.settings.config.detector_settings)  # fmt: skip
             probe.load_state_dict(detector)
-        return task, list(detections), detector
+        recognition = b.get("recognition")  # absent from the checkpoints of older builds
+        if (recognition is None) != (self.recogniser is None):
+            did = "did not" if recognition is None else "did"
+            raise ValueError(f"driver.boundaries.recognition: a learner that {did} recognise "
+                             "tasks saved it")  # fmt: skip
+        if recognition is not None and self.recogniser is not None:
+            expect(recognition, dict, "driver.boundaries.recognition")
+            Recogniser(self.recogniser.detector).load_state_dict(recognition)  # a probe
+        return task, list(detections), detector, recognition
 
 
 def announcement_of(snap: PolicySnapshot) -> PolicyAnnounce:

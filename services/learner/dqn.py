@@ -210,6 +210,10 @@ class DQNAgent:
         """Sub-task ``index`` ended: strategy hook, given the online network."""
         self.strategy.on_subtask_end(index, self.online)
 
+    def on_subtask_revisit(self, index: int, earlier: int) -> None:
+        """Sub-task ``index`` is a return to ``earlier``: strategy hook (epsilon unchanged)."""
+        self.strategy.on_subtask_revisit(index, earlier)
+
     # -- learning ------------------------------------------------------------------------------
     def step(
         self, action: int, reward: float, obs: Observation, terminated: bool, truncated: bool

@@ -80,6 +80,9 @@ class QTableAgent:
     def on_subtask_end(self, index: int) -> None:
         """Sub-task ``index`` ended (nothing to do for a table)."""
 
+    def on_subtask_revisit(self, index: int, earlier: int) -> None:
+        """Sub-task ``index`` is a return to ``earlier`` (nothing to do for a table)."""
+
     def reset(self, obs: Observation) -> None:
         """An episode's first frame."""
         self.state = self.bins.encode(obs.deviation)

@@ -329,6 +329,24 @@ class PartitionedMemory:
             self.partitions[index] = ReservoirBuffer(share, self.frames, self.rng)
         self.current = index
 
+    def merge(self, index: int, earlier: int) -> None:
+        """Sub-task ``index`` is a return to ``earlier``: ``index``'s transitions are offered to
+        ``earlier``'s partition (reservoir sampling, as if they had come to it), ``index``'s
+        partition is dropped and ``earlier``'s becomes the current one. The shares are not
+        grown back: until the next new sub-task the memory holds one share less than M.
+
+        :raises ValueError: either index has no partition, or they are the same.
+        """
+        if index == earlier or index not in self.partitions or earlier not in self.partitions:
+            known = sorted(self.partitions)
+            raise ValueError(f"merge: partitions {index} into {earlier}; known {known}")
+        src, dst = self.partitions.pop(index), self.partitions[earlier]
+        store = src.store
+        for i in range(store.size):
+            dst.add(Transition(store.obs[i], int(store.actions[i]), float(store.rewards[i]),
+                               store.next_obs[i], bool(store.terminated[i] > 0.5)))  # fmt: skip
+        self.current = earlier
+
     def add(self, t: Transition) -> None:
         """Offer ``t`` to the current sub-task's partition (opening sub-task 0 if none is open)."""
         if self.current < 0:

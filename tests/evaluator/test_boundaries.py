@@ -45,7 +45,9 @@ def test_bad_input_is_refused(true, detected, total, match):
 
 
 # -- in the evaluator's core: results.json's ``boundaries`` from the learner's stats ----------
-def _run(tmp_path, learner: dict, detections: list[list[int] | None]) -> dict:
+def _run(
+    tmp_path, learner: dict, detections: list[list[int] | None], revisits: list | None = None
+) -> dict:
     import json
     from pathlib import Path
 
@@ -67,10 +69,11 @@ def _run(tmp_path, learner: dict, detections: list[list[int] | None]) -> dict:
     core = rig.core
     core.start()
     rig.serve(announce(0, 0, -1, "initial"))
-    for d in detections:
+    for i, d in enumerate(detections):
         core.on_stats(LearnerStats(step=40, subtask=1, episode=1, epsilon=0.5, loss=None,
                                    steps_per_s=1.0, updates=40, recent_returns=[], rejected={},
-                                   detections=d))  # fmt: skip
+                                   detections=d,
+                                   revisits=None if revisits is None else revisits[i]))  # fmt: skip
     train(rig, frame_stream(SEED, (30, 30)), {30: [announce(1, 30, 0, "subtask_end")],
                                               60: [announce(2, 60, 1, "subtask_end")]})  # fmt: skip
     rig.run_evaluations()
@@ -93,3 +96,16 @@ def test_announced_runs_have_no_boundaries_and_none_misses_every_shift(tmp_path)
     assert "boundaries" not in _run(tmp_path / "a", {}, [[]])
     b = _run(tmp_path / "n", {"boundaries": "none"}, [[]])["boundaries"]
     assert (b["mode"], b["detector"], b["found"]) == ("none", None, 0)
+
+
+def test_results_keep_the_returns_a_recognising_learner_reported(tmp_path):
+    learner = {"boundaries": "detected", "detector": "wasserstein", "recognise": True}
+    results = _run(tmp_path, learner, [[12], [12, 40]], [[], [[52, 2, 0]]])
+    assert results["boundaries"]["revisits"] == [[52, 2, 0]]
+    assert "revisits" not in _run(tmp_path / "b", {"boundaries": "detected"}, [[12]])["boundaries"]
+
+
+def test_boundary_scores_keep_revisits_only_when_given():
+    assert "revisits" not in boundary_scores("detected", "wasserstein", [10], [12], 20)
+    b = boundary_scores("detected", "wasserstein", [10], [12], 20, [(15, 1, 0)])
+    assert b["revisits"] == [[15, 1, 0]]

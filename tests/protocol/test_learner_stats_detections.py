@@ -1,5 +1,6 @@
-"""``LearnerStats.detections``: optional within version 1 (an older learner's stats decode with
-None), and refused when it is not an increasing list of at most 1,000 steps."""
+"""``LearnerStats.detections`` and ``revisits``: optional within version 1 (an older learner's
+stats decode with None), and refused when they are not increasing lists of at most 1,000 steps
+(of [step, task, earlier task] triples for the returns)."""
 
 from __future__ import annotations
 
@@ -35,3 +36,25 @@ def test_bad_detections_are_counted_not_fatal(bad: Any) -> None:
     counter = RejectCounter("test")
     assert try_decode(raw(header, blobs), LearnerStats, "k", counter) is None
     assert counter.as_dict() == {"bad_field:detections": 1}
+
+
+def test_revisits_round_trip_and_an_older_sender_decodes_as_unknown() -> None:
+    mine = stats(revisits=[[9, 2, 0], [15, 4, 1]])
+    assert decode(encode(mine), LearnerStats) == mine
+    header, blobs = split(encode(mine))
+    del header["revisits"]
+    assert decode(raw(header, blobs), LearnerStats) == stats()
+    assert stats().revisits is None  # a learner that does not recognise sends none
+
+
+@pytest.mark.parametrize(
+    "bad",
+    [[[9, 2, 2]], [[9, 2, 3]], [[9, 2]], [[15, 4, 1], [9, 2, 0]], [[-1, 2, 0]], [[9.0, 2, 0]],
+     "x", [[9, 2, 0]] * 1001],
+)  # fmt: skip
+def test_bad_revisits_are_counted_not_fatal(bad: Any) -> None:
+    header, blobs = split(encode(stats(revisits=[[9, 2, 0]])))
+    header["revisits"] = bad
+    counter = RejectCounter("test")
+    assert try_decode(raw(header, blobs), LearnerStats, "k", counter) is None
+    assert counter.as_dict() == {"bad_field:revisits": 1}

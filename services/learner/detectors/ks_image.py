@@ -93,6 +93,10 @@ class KSImage(TwoWindowDetector):
         self.s: KSImageSettings = settings or KSImageSettings()
         super().__init__("luma", self.s.ks_window, self.s.ks_thin, self.s.ks_stride)
 
+    def statistic(self, reference: np.ndarray, recent: np.ndarray) -> float:
+        """The KS statistic D."""
+        return ks_statistic(reference, recent)
+
     def shifted(self, reference: np.ndarray, recent: np.ndarray) -> bool:
         d = ks_statistic(reference, recent)
         return ks_pvalue(d, reference.size, recent.size) < self.s.ks_alpha

@@ -72,6 +72,10 @@ class Wasserstein(TwoWindowDetector):
         self.s: WassersteinSettings = settings or WassersteinSettings()
         super().__init__(self.s.wd_signal, self.s.wd_window, self.s.wd_thin, self.s.wd_stride)
 
-    def shifted(self, reference: np.ndarray, recent: np.ndarray) -> bool:
+    def statistic(self, reference: np.ndarray, recent: np.ndarray) -> float:
+        """The distance in the reference's standard deviations."""
         scale = max(float(np.std(reference)), MIN_SCALE)
-        return wasserstein_1d(reference, recent) / scale > self.s.wd_threshold
+        return wasserstein_1d(reference, recent) / scale
+
+    def shifted(self, reference: np.ndarray, recent: np.ndarray) -> bool:
+        return self.statistic(reference, recent) > self.s.wd_threshold

@@ -11,7 +11,7 @@ after the last one: the minimum gap.
 from __future__ import annotations
 
 from collections import deque
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -60,6 +60,35 @@ class TwoWindowDetector(Detector):
     def shifted(self, reference: np.ndarray, recent: np.ndarray) -> bool:
         """Whether ``recent`` differs from ``reference`` (equal lengths)."""
         raise NotImplementedError
+
+    def statistic(self, reference: np.ndarray, recent: np.ndarray) -> float:
+        """How far apart the two samples are in the test's own measure (larger: further)."""
+        raise NotImplementedError
+
+    @property
+    def settled(self) -> bool:
+        """The reference window is full: the current context's sample is complete."""
+        return len(self.reference) >= self.window
+
+    def nearest(self, known: Mapping[int, Sequence[float]]) -> int | None:
+        """Recognition: of the earlier contexts' references ``known`` (id -> a full window),
+        the one this test cannot tell from the current, full reference (the nearest by
+        :meth:`statistic` when several pass), or None: a context not seen before.
+
+        :raises ValueError: the current reference is not full.
+        """
+        if not self.settled:
+            raise ValueError("nearest: the current reference window is not full yet")
+        current = np.asarray(self.reference, dtype=np.float64)
+        best: tuple[float, int] | None = None
+        for key, sample in known.items():
+            earlier = np.asarray(sample, dtype=np.float64)
+            if self.shifted(earlier, current):
+                continue
+            distance = self.statistic(earlier, current)
+            if best is None or distance < best[0]:
+                best = (distance, key)
+        return None if best is None else best[1]
 
     def update(self, signal: StepSignal) -> bool:
         super().update(signal)

@@ -13,9 +13,11 @@ An agent drives a strategy like this at every environment step (Avalanche-style,
         optimizer.step()
 
 and calls ``on_subtask_start(index)`` / ``on_subtask_end(index, model)`` at the known sub-task
-onsets. A method is one file in this package defining a :class:`Strategy` subclass decorated with
-``@register("name")``, which checks its own config (:meth:`Strategy.check_config`, and
-:attr:`Strategy.settings` for keys of its own); docs/METHODS.md walks through ``ewc.py``.
+onsets (and ``on_subtask_revisit(index, earlier)`` when a detected sub-task is recognised as an
+earlier one). A method is one file in this package defining a :class:`Strategy` subclass
+decorated with ``@register("name")``, which checks its own config
+(:meth:`Strategy.check_config`, and :attr:`Strategy.settings` for keys of its own);
+docs/METHODS.md walks through ``ewc.py``.
 """
 
 from __future__ import annotations
@@ -66,6 +68,11 @@ class Strategy:
 
     def on_subtask_start(self, index: int) -> None:
         """Sub-task ``index`` (0-based) begins."""
+
+    def on_subtask_revisit(self, index: int, earlier: int) -> None:
+        """Sub-task ``index``, begun at the last detected shift, was recognised as a return to
+        sub-task ``earlier`` (``[learner] recognise``): a method with a memory per sub-task
+        folds ``index``'s into ``earlier``'s and goes on filling that one."""
 
     def on_transition(self, t: Transition) -> None:
         """A new transition arrived (once per environment step, before any update)."""

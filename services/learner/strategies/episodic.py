@@ -98,6 +98,11 @@ class EpisodicMemory:
         self.memory.open(index)
         self._refs = None  # the set of past sub-tasks changed
 
+    def merge(self, index: int, earlier: int) -> None:
+        """Sub-task ``index`` is a return to ``earlier``: fold its partition into that one."""
+        self.memory.merge(index, earlier)
+        self._refs = None
+
     def add(self, t: Transition) -> None:
         """Offer ``t`` to the current sub-task's partition."""
         self.memory.add(t)
@@ -160,6 +165,9 @@ class EpisodicStrategy(Strategy):
     def on_subtask_start(self, index: int) -> None:
         self.episodic.open(index)
 
+    def on_subtask_revisit(self, index: int, earlier: int) -> None:
+        self.episodic.merge(index, earlier)
+
     def on_transition(self, t: Transition) -> None:
         self.episodic.add(t)
 
@@ -203,6 +211,9 @@ class ProjectedReplay(ExperienceReplay):
 
     def on_subtask_start(self, index: int) -> None:
         self.episodic.open(index)
+
+    def on_subtask_revisit(self, index: int, earlier: int) -> None:
+        self.episodic.merge(index, earlier)
 
     def on_transition(self, t: Transition) -> None:
         super().on_transition(t)
