@@ -317,3 +317,39 @@ def test_the_command_prints_the_interval_table(
     table = [line for line in printed.splitlines() if line.startswith("| ")]
     assert [line.split("|")[1].strip() for line in table[2:]] == ["dqn-er", "qtable"]
     assert table[2].startswith("| dqn-er | 1 | ") and table[3].startswith("| qtable | 0 | –")
+
+
+def _with_learner(run_dir: Path, learner: dict[str, object]) -> Path:
+    cfg = json.loads((run_dir / "config.json").read_text())
+    (run_dir / "config.json").write_text(json.dumps({**cfg, "learner": learner}))
+    return run_dir
+
+
+def test_runs_of_one_preset_with_other_learner_settings_are_not_averaged(tmp_path: Path) -> None:
+    from trackshift.report.tables import group_runs
+
+    def run(name: str, seed: int, learner: dict[str, object]) -> Path:
+        doc = results_doc("dqn-ewc", seed, [3.0, 2.0, 1.0], [4.0, 3.0, 2.0])
+        return _with_learner(write_run(tmp_path / name, doc), learner)
+
+    run("a1", 1, {"lr": 0.001, "ewc_lambda": 10.0})
+    run("a2", 2, {"lr": 0.001, "ewc_lambda": 10.0, "recognise": False})  # a newer build's field
+    run("b1", 1, {"lr": 0.001, "ewc_lambda": 100.0})
+    # a field before it existed ran as its default: b1 is announced, as b2 says it is
+    run("b2", 2, {"lr": 0.001, "ewc_lambda": 100.0, "boundaries": "announced"})
+    run("c1", 1, {"lr": 0.001, "ewc_lambda": 100.0, "boundaries": "none"})
+    run("c2", 2, {"lr": 0.001, "ewc_lambda": 100.0, "boundaries": "detected"})
+    run("d1", 1, {"lr": 0.001})  # a method key it does not hold has no known default
+    runs, skipped = load_runs([tmp_path])
+    assert not skipped and len(runs) == 7
+    groups = {g.label: sorted(r.path.name for r in g.runs) for g in group_runs(runs)}
+    assert groups == {
+        'dqn-ewc (boundaries="announced", ewc_lambda=10.0)': ["a1", "a2"],
+        'dqn-ewc (boundaries="announced", ewc_lambda=100.0)': ["b1", "b2"],
+        'dqn-ewc (boundaries="detected", ewc_lambda=100.0)': ["c2"],
+        'dqn-ewc (boundaries="none", ewc_lambda=100.0)': ["c1"],
+        'dqn-ewc (boundaries="announced", ewc_lambda=(absent))': ["d1"],
+    }
+    # one setting for all of them: one group under the preset's name
+    one = [r for r in runs if r.path.name in ("a1", "a2")]
+    assert [g.label for g in group_runs(one)] == ["dqn-ewc"]

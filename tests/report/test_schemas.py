@@ -125,6 +125,19 @@ def test_the_report_tables_a_runs_detected_boundaries(tmp_path: Path) -> None:
     assert "| dqn-er | 1 | detected | wasserstein | 1/2 | 399, missed | 8.3 |" in md
 
 
+def test_the_report_tables_the_returns_a_learner_recognised(tmp_path: Path) -> None:
+    doc = results_doc("dqn-er", 1, [3, 2, 1], [4, 3, 2], schema=3, matrix=MATRIX)
+    doc["boundaries"] = {**BOUNDARIES, "revisits": [[9200, 2, 0]]}
+    other = results_doc("dqn-er", 2, [3, 2, 1], [4, 3, 2], schema=3, matrix=MATRIX)
+    other["boundaries"] = BOUNDARIES  # from a learner that did not recognise
+    runs = [write_run(tmp_path / "a", doc), write_run(tmp_path / "b", other)]
+    make_report(runs, tmp_path / "report")
+    md = (tmp_path / "report" / "tables.md").read_text()
+    assert "| false alarms / 100k steps | returns recognised (task = earlier task) |" in md
+    assert "| dqn-er | 1 | detected | wasserstein | 2/2 | 399, 999 | 8.3 | 2 = 0 |" in md
+    assert "| dqn-er | 2 | detected | wasserstein | 2/2 | 399, 999 | 8.3 | – |" in md
+
+
 def test_an_announced_run_has_no_boundaries_table(tmp_path: Path) -> None:
     doc = results_doc("dqn-er", 1, [3, 2, 1], [4, 3, 2], schema=3, matrix=MATRIX)
     make_report([write_run(tmp_path / "run", doc)], tmp_path / "report")
@@ -140,6 +153,8 @@ def test_an_announced_run_has_no_boundaries_table(tmp_path: Path) -> None:
         ({"false_alarms_per_100k": float("nan")}, "false_alarms_per_100k"),
         ({"false_alarms_per_100k": "8"}, "false_alarms_per_100k"),
         ({"detector": 3}, "boundaries.detector"),
+        ({"revisits": [[9200, 2, 2]]}, r"boundaries.revisits\[0\]"),
+        ({"revisits": "some"}, "boundaries.revisits"),
     ],
 )
 def test_a_malformed_boundaries_object_is_a_note_not_a_crash(

@@ -1,7 +1,8 @@
 """``trackshift report RUN_DIR... [--out DIR]``: tables and figures from finished runs.
 
 Each argument is a run directory or a directory holding run directories at any depth. Runs are
-grouped by preset (``results["preset"]``, not the path) and schedule; the report writes
+grouped by preset (``results["preset"]``, not the path), schedule and the ``[learner]`` values
+that differ among them (config.json); the report writes
 ``tables.md`` and ``tables.csv`` (the paper's history / last-policy tables as mean and standard
 deviation over runs, plus forgetting and transfer where the runs hold a task x policy matrix) and
 PNG figures under ``figures/``. Paths it cannot report (partial runs, foreign or broken files)
@@ -39,7 +40,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="trackshift report",
         description="Tables (tables.md, tables.csv) and PNG figures from run directories, "
-        "grouped by preset: mean and standard deviation over runs.",
+        "grouped by preset, schedule and the learner settings that differ: mean and standard "
+        "deviation over runs.",
     )
     p.add_argument(
         "paths", nargs="+", metavar="RUN_DIR", help="a run directory or a folder of them"

@@ -120,6 +120,9 @@ class Boundaries:
     detector: str | None
     delays: list[int | None]
     false_alarms_per_100k: float
+    revisits: list[tuple[int, int]] | None = None
+    """(task, earlier task) of each return the learner recognised (``recognise``); None when
+    it did not recognise tasks."""
 
 
 def read_boundaries(raw: Any) -> Boundaries:
@@ -147,7 +150,25 @@ def read_boundaries(raw: Any) -> Boundaries:
         raise RunError("boundaries.false_alarms_per_100k: expected a number")
     if not math.isfinite(rate) or rate < 0:
         raise RunError("boundaries.false_alarms_per_100k: expected a finite rate >= 0")
-    return Boundaries(str(mode), detector, delays, float(rate))
+    return Boundaries(str(mode), detector, delays, float(rate), _revisits(raw.get("revisits")))
+
+
+def _revisits(raw: Any) -> list[tuple[int, int]] | None:
+    """``boundaries.revisits`` ([step, task, earlier] each) as (task, earlier) pairs.
+
+    :raises RunError: not a list of such triples.
+    """
+    if raw is None:
+        return None
+    if not isinstance(raw, list):
+        raise RunError("boundaries.revisits: expected a list")
+    out = []
+    for i, item in enumerate(raw):
+        ok = isinstance(item, list) and len(item) == 3
+        if not ok or not all(type(v) is int and v >= 0 for v in item) or item[2] >= item[1]:
+            raise RunError(f"boundaries.revisits[{i}]: expected [step, task, earlier < task]")
+        out.append((item[1], item[2]))
+    return out
 
 
 # -- discovery ------------------------------------------------------------------------------

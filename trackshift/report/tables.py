@@ -1,7 +1,9 @@
 """The report's tables: the paper's history / last-policy table, mean and spread over runs.
 
-Runs are grouped by preset (``results["preset"]``) and schedule: runs of one preset that trained
-different schedules are not averaged together; they form groups labelled with their schedule.
+Runs are grouped by preset (``results["preset"]``), schedule and learner settings: runs of one
+preset that trained different schedules, or with different ``[learner]`` values in their
+config.json (a search's settings, the boundary modes), are not averaged together; they form
+groups labelled with what tells them apart.
 Every cell is the mean over a group's runs and the sample standard deviation (``ddof = 1``); a
 group of one run has no standard deviation (shown blank).
 """
@@ -9,6 +11,7 @@ group of one run has no standard deviation (shown blank).
 from __future__ import annotations
 
 import csv
+import dataclasses
 import io
 import json
 from collections.abc import Callable, Sequence
@@ -167,19 +170,72 @@ class Group:
         return mean, count
 
 
+ABSENT = "(absent)"
+"""A learner field a run's config.json does not hold and whose default is unknown here (a
+method's or detector's own key)."""
+
+
+def _learner_defaults() -> dict[str, str]:
+    """Each ``LearnerConfig`` field's default as JSON text: what a run's config.json that does
+    not hold the field ran with (a field is added with the behaviour before it as its
+    default)."""
+    from services.learner.config import LearnerConfig
+
+    out = {}
+    for f in dataclasses.fields(LearnerConfig):
+        if f.default is not dataclasses.MISSING:
+            out[f.name] = json.dumps(f.default, sort_keys=True)
+    return out
+
+
+def learner_settings(run: Run) -> dict[str, str]:
+    """The run's resolved ``[learner]`` fields from its config.json, each value as JSON text
+    (empty without a config.json)."""
+    learner = (run.config or {}).get("learner")
+    if not isinstance(learner, dict):
+        return {}
+    return {str(k): json.dumps(v, sort_keys=True) for k, v in learner.items()}
+
+
+def _varying(settings: Sequence[dict[str, str]]) -> list[str]:
+    """The learner fields with two or more values among runs' ``settings``
+    (:func:`learner_settings`; a field only some runs hold, with one value, is not one: an
+    older build's runs group with the newer ones)."""
+    values: dict[str, set[str]] = {}
+    for mine in settings:
+        for key, value in mine.items():
+            values.setdefault(key, set()).add(value)
+    return sorted(k for k, v in values.items() if len(v) > 1)
+
+
+def _setting(mine: dict[str, str], key: str, defaults: dict[str, str]) -> str:
+    """``key``'s value in a run's settings; absent, the field's default (else :data:`ABSENT`)."""
+    return mine.get(key, defaults.get(key, ABSENT))
+
+
 def group_runs(runs: Sequence[Run]) -> list[Group]:
-    """Groups by preset, then schedule; sorted by preset, runs by seed then run id."""
+    """Groups by preset, then schedule, then the learner fields whose values differ among the
+    preset's runs on that schedule; sorted by preset, runs by seed then run id."""
     by_key: dict[tuple[str, tuple[tuple[str, str], ...]], list[Run]] = {}
     for r in runs:
         by_key.setdefault((r.preset, schedule_signature(r)), []).append(r)
     per_preset: dict[str, int] = {}
     for preset, _ in by_key:
         per_preset[preset] = per_preset.get(preset, 0) + 1
+    defaults = _learner_defaults()
     groups = []
     for (preset, sig), members in sorted(by_key.items(), key=lambda kv: (kv[0][0], kv[0][1])):
         label = preset if per_preset[preset] == 1 else f"{preset} [{schedule_text(sig)}]"
-        members.sort(key=lambda r: (r.seed, r.run_id))
-        groups.append(Group(label, preset, sig, members))
+        settings = [learner_settings(r) for r in members]
+        varying = _varying(settings)
+        variants: dict[tuple[str, ...], list[Run]] = {}
+        for r, mine in zip(members, settings, strict=True):
+            key = tuple(_setting(mine, k, defaults) for k in varying)
+            variants.setdefault(key, []).append(r)
+        for values, variant in sorted(variants.items()):
+            shown = ", ".join(f"{k}={v}" for k, v in zip(varying, values, strict=True))
+            variant.sort(key=lambda r: (r.seed, r.run_id))
+            groups.append(Group(f"{label} ({shown})" if shown else label, preset, sig, variant))
     return groups
 
 
@@ -326,6 +382,8 @@ def _boundaries_section(groups: Sequence[Group]) -> list[str]:
     """Per run whose learner was not told the sub-tasks: the shifts found, each one's delay and
     the false alarms (empty when no run has them)."""
     rows = []
+    recognising = any(r.boundaries is not None and r.boundaries.revisits is not None
+                      for g in groups for r in g.runs)  # fmt: skip
     for g in groups:
         for r in g.runs:
             b = r.boundaries
@@ -336,10 +394,16 @@ def _boundaries_section(groups: Sequence[Group]) -> list[str]:
             rows.append([g.label, str(r.seed), b.mode, b.detector or "–",
                          f"{found}/{len(b.delays)}", delays or "–",
                          f"{b.false_alarms_per_100k:.1f}"])  # fmt: skip
+            if recognising:
+                returns = b.revisits
+                text = "–" if returns is None else ", ".join(f"{t} = {e}" for t, e in returns)
+                rows[-1].append(text or "none")
     if not rows:
         return []
     head = ["group", "seed", "boundaries", "detector", "shifts found", "delays (steps)",
             "false alarms / 100k steps"]  # fmt: skip
+    if recognising:
+        head.append("returns recognised (task = earlier task)")
     intro = ("The learner's own shift decisions against the schedule's true sub-task starts "
              "(docs/METRICS.md, results.json's boundaries).")  # fmt: skip
     return ["", "## Task boundaries", "", intro, "", *_md_table(head, rows)]
