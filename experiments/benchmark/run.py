@@ -10,6 +10,7 @@ for the schedule's 60,000 steps). Run from the repository root, in a frozen work
     .venv/bin/python experiments/benchmark/run.py choose      # the best of each into chosen.json
     .venv/bin/python experiments/benchmark/run.py benchmark   # arms and references, 10 seeds
     .venv/bin/python experiments/benchmark/run.py collect     # small files into results/
+    .venv/bin/python experiments/benchmark/run.py status      # what is finished, what is left
 
 ``--out`` (default runs/benchmark) holds the run directories; ``--jobs`` runs at once (default 2);
 ``--seeds`` per arm. Resumable: a finished run (results.json) is skipped, a partial one resumes
@@ -27,7 +28,7 @@ import shutil
 import subprocess
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -102,9 +103,15 @@ def _learner(overrides: dict[str, Any]) -> str:
     return "\n[learner]\n" + "".join(f"{k} = {toml_value(v)}\n" for k, v in fields.items())
 
 
+def schedule_config(schedule: str, learner: dict[str, Any]) -> str:
+    """An experiment on a named ``schedule`` with the study's evaluation and ``learner``'s
+    fields."""
+    return _head(schedule) + _learner(learner)
+
+
 def arm_config(learner: dict[str, Any]) -> str:
     """An arm's experiment: ``revisit`` with the study's evaluation and ``learner``'s fields."""
-    return _head("revisit") + _learner(learner)
+    return schedule_config("revisit", learner)
 
 
 def single_config(setting: str) -> str:
@@ -148,7 +155,9 @@ class Job:
     config: str
 
     def done(self) -> bool:
-        return (self.run_dir / "results.json").exists()
+        """Finished: results written, or the learner stopped it on a non-finite loss (a
+        seeded run diverges again at the same step, so it is not retried)."""
+        return (self.run_dir / "results.json").exists() or _diverged(self.run_dir)
 
 
 def benchmark_jobs(out: Path, seeds: int, only: Sequence[str] = ()) -> list[Job]:
@@ -169,6 +178,18 @@ def benchmark_jobs(out: Path, seeds: int, only: Sequence[str] = ()) -> list[Job]
         multi = refs / "multitask" / f"seed{seed}"
         jobs.append(Job(multi, "dqn-er", seed, multitask_config()))
     return jobs
+
+
+def unchosen_arms(arms: Iterable[str]) -> list[str]:
+    """Of ``arms``, in their order, the searched ones the search has not chosen a setting for
+    yet: their runs would train the preset's defaults instead."""
+    return [arm for arm in arms if arm in SEARCH and not chosen(arm)]
+
+
+def unchosen(jobs: Sequence[Job]) -> list[str]:
+    """:func:`unchosen_arms` of ``jobs``' arms, in the search's order."""
+    presets = {j.preset for j in jobs if "arms" in j.run_dir.parts}
+    return unchosen_arms(arm for arm in SEARCH if arm in presets)
 
 
 def _tag(learner: dict[str, Any]) -> str:
@@ -210,12 +231,21 @@ def choose(out: Path, dest: Path) -> None:
     print(f"wrote {dest}")
 
 
+DIVERGED = "diverged.txt"
+"""What `collect` keeps of a diverged run: its log's lines that say so (the run has no
+results.json, and its log is not among the small files)."""
+_STOPPED = "run stopped: loss is"
+
+
 def _diverged(run_dir: Path) -> bool:
-    """The run stopped without results because its learner's loss was not finite."""
-    log = run_dir / "logs" / "inproc.log"
-    if (run_dir / "results.json").exists() or not log.exists():
+    """The run stopped without results because its learner's loss was not finite: its log
+    says so, or the lines `collect` kept of it do."""
+    if (run_dir / "results.json").exists():
         return False
-    return "run stopped: loss is" in log.read_text(errors="replace")
+    for path in (run_dir / DIVERGED, run_dir / "logs" / "inproc.log"):
+        if path.exists() and _STOPPED in path.read_text(errors="replace"):
+            return True
+    return False
 
 
 def search_jobs(out: Path) -> list[Job]:
@@ -269,12 +299,48 @@ def run_jobs(jobs: Sequence[Job], jobs_at_once: int) -> int:
     return failures
 
 
+def job_state(job: Job, out: Path, collected: Path | None = None) -> str:
+    """``finished``, ``diverged``, ``partial`` (its run directory exists, unfinished) or
+    ``to run``; a run already among the collected results (``collected``: ``out``'s layout,
+    the run directory perhaps gone) counts as it is there."""
+    where = [job.run_dir]
+    if collected is not None:
+        where.append(collected / job.run_dir.relative_to(out))
+    for run_dir in where:
+        if (run_dir / "results.json").exists():
+            return "finished"
+        if _diverged(run_dir):
+            return "diverged"
+    return "partial" if job.run_dir.is_dir() else "to run"
+
+
+def status(jobs: Sequence[Job], out: Path, collected: Path | None = None) -> dict[str, int]:
+    """Print a line per group of runs (their directory under ``out`` less the seed) with its
+    counts, and return the totals by state (:func:`job_state`)."""
+    groups: dict[str, dict[str, int]] = {}
+    totals: dict[str, int] = {}
+    for job in jobs:
+        state = job_state(job, out, collected)
+        group = str(job.run_dir.parent.relative_to(out))
+        counts = groups.setdefault(group, {})
+        counts[state] = counts.get(state, 0) + 1
+        totals[state] = totals.get(state, 0) + 1
+    width = max((len(g) for g in groups), default=0)
+    for group, counts in groups.items():
+        text = ", ".join(f"{n} {state}" for state, n in sorted(counts.items()))
+        print(f"{group:<{width}}  {text}")
+    summary = ", ".join(f"{n} {state}" for state, n in sorted(totals.items()))
+    print(f"{len(jobs)} runs: {summary}")
+    return totals
+
+
 SMALL_FILES = ("results.json", "config.json", "episodes.csv")
 
 
 def collect(out: Path, dest: Path) -> None:
-    """Copy every finished run's small files from ``out`` into ``dest`` (same layout)."""
-    count = 0
+    """Copy every finished run's small files from ``out`` into ``dest`` (same layout), and of
+    every diverged run its config and the log lines that record the divergence."""
+    count = diverged = 0
     for results in sorted(out.glob("**/results.json")):
         run_dir = results.parent
         target = dest / run_dir.relative_to(out)
@@ -283,12 +349,24 @@ def collect(out: Path, dest: Path) -> None:
             if (run_dir / name).exists():
                 shutil.copy2(run_dir / name, target / name)
         count += 1
-    print(f"{count} runs copied into {dest}")
+    for log in sorted(out.glob("**/logs/inproc.log")):
+        run_dir = log.parent.parent
+        if not _diverged(run_dir):
+            continue
+        target = dest / run_dir.relative_to(out)
+        target.mkdir(parents=True, exist_ok=True)
+        lines = [ln for ln in log.read_text(errors="replace").splitlines() if "diverged" in ln
+                 or _STOPPED in ln]  # fmt: skip
+        (target / DIVERGED).write_text("\n".join(lines) + "\n")
+        if (run_dir / "config.json").exists():
+            shutil.copy2(run_dir / "config.json", target / "config.json")
+        diverged += 1
+    print(f"{count} runs copied into {dest}; {diverged} diverged runs recorded")
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("what", choices=("search", "choose", "benchmark", "collect"))
+    parser.add_argument("what", choices=("search", "choose", "benchmark", "collect", "status"))
     parser.add_argument("--out", type=Path, default=Path("runs/benchmark"))
     parser.add_argument("--dest", type=Path, default=Path("results/benchmark"))
     parser.add_argument("--seeds", type=int, default=10)
@@ -308,8 +386,16 @@ def main() -> int:
     if args.what == "choose":
         choose(out, HERE / "chosen.json")
         return 0
+    if args.what == "status":
+        status(search_jobs(out) + benchmark_jobs(out, args.seeds, only), out, args.dest.resolve())
+        return 0
     os.environ.setdefault("PYTHONUNBUFFERED", "1")
     jobs = search_jobs(out) if args.what == "search" else benchmark_jobs(out, args.seeds, only)
+    waiting = unchosen(jobs) if args.what == "benchmark" else []
+    if waiting:
+        print(f"left for later (no setting chosen by the search yet: run.py choose): "
+              f"{', '.join(waiting)}", flush=True)  # fmt: skip
+        jobs = [j for j in jobs if j.preset not in waiting or "arms" not in j.run_dir.parts]
     return 1 if run_jobs(jobs, args.jobs) else 0
 
 

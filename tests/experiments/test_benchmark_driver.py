@@ -4,36 +4,18 @@ the study is laid out as documented."""
 
 from __future__ import annotations
 
-import importlib.util
-import sys
 import tomllib
 from pathlib import Path
-from types import ModuleType
 from typing import Any
 
 import pytest
 
 from services.common.config_file import merge
+from tests.experiments.scripts import load_script
 from trackshift.experiment import resolve_experiment
 
-HERE = Path(__file__).resolve().parents[2] / "experiments" / "benchmark"
-
-
-def _load(name: str) -> ModuleType:
-    sys.path.insert(0, str(HERE))  # the scripts import toml_text beside them
-    try:
-        spec = importlib.util.spec_from_file_location(f"benchmark_{name}", HERE / f"{name}.py")
-        assert spec is not None and spec.loader is not None
-        module = importlib.util.module_from_spec(spec)
-        sys.modules[spec.name] = module
-        spec.loader.exec_module(module)
-        return module
-    finally:
-        sys.path.remove(str(HERE))
-
-
-run = _load("run")
-shifts = _load("shifts")
+run = load_script("benchmark", "run")
+shifts = load_script("benchmark", "shifts")
 
 
 def _resolve(text: str, preset: str, seed: int) -> Any:
@@ -94,3 +76,60 @@ def test_every_shift_probe_resolves(name: str) -> None:
     subtasks = tomllib.loads(shifts.experiment_file(name, 100, 20))["schedules"]["probe"]
     assert subtasks["subtasks"][0]["overrides"] == shifts.CANDIDATES[name]
     assert len(subtasks["subtasks"]) == 1 + len(shifts.CANDIDATES)
+
+
+def test_a_diverged_run_is_finished_and_collect_keeps_the_record(tmp_path: Path) -> None:
+    out, dest = tmp_path / "runs", tmp_path / "results"
+    bad = out / "search" / "dqn-ewc-ewc_lambda1000" / "seed101"
+    (bad / "logs").mkdir(parents=True)
+    (bad / "config.json").write_text("{}")
+    (bad / "logs" / "inproc.log").write_text(
+        "step 40000\nERROR run stopped: loss is inf at step 40163 (the learner diverged)\n"
+    )
+    fine = out / "search" / "dqn-ewc-ewc_lambda10" / "seed101"
+    (fine / "logs").mkdir(parents=True)
+    (fine / "logs" / "inproc.log").write_text("all well\n")
+    (fine / "results.json").write_text("{}")
+    pending = out / "search" / "dqn-ewc-ewc_lambda100" / "seed101"
+    (pending / "logs").mkdir(parents=True)
+    (pending / "logs" / "inproc.log").write_text("step 100\n")
+    assert run.Job(bad, "dqn-ewc", 101, "").done()
+    assert run.Job(fine, "dqn-ewc", 101, "").done()
+    assert not run.Job(pending, "dqn-ewc", 101, "").done()
+    run.collect(out, dest)
+    kept = dest / "search" / "dqn-ewc-ewc_lambda1000" / "seed101"
+    assert (kept / "diverged.txt").read_text() == (
+        "ERROR run stopped: loss is inf at step 40163 (the learner diverged)\n"
+    )
+    assert (kept / "config.json").exists() and not (kept / "logs").exists()
+    assert run._diverged(kept) and run.Job(kept, "dqn-ewc", 101, "").done()
+    assert not (dest / "search" / "dqn-ewc-ewc_lambda100").exists()
+
+
+def test_status_counts_each_group_s_runs_by_state(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out, dest = tmp_path / "runs", tmp_path / "results"
+    jobs = run.benchmark_jobs(out, 3, ["dqn-er"])
+    (jobs[0].run_dir).mkdir(parents=True)
+    (jobs[0].run_dir / "results.json").write_text("{}")
+    (jobs[1].run_dir / "logs").mkdir(parents=True)  # started, unfinished
+    collected = dest / jobs[2].run_dir.relative_to(out)  # only its collected copy is left
+    collected.mkdir(parents=True)
+    (collected / "diverged.txt").write_text("ERROR run stopped: loss is nan at step 7\n")
+    totals = run.status(jobs, out, dest)
+    assert totals == {"finished": 1, "partial": 1, "diverged": 1}
+    lines = capsys.readouterr().out.splitlines()
+    assert lines == ["arms/dqn-er  1 diverged, 1 finished, 1 partial",
+                     "3 runs: 1 diverged, 1 finished, 1 partial"]  # fmt: skip
+    assert run.status(jobs, out) == {"finished": 1, "partial": 1, "to run": 1}
+
+
+def test_searched_arms_without_a_chosen_setting_are_named(monkeypatch: pytest.MonkeyPatch) -> None:
+    jobs = run.benchmark_jobs(Path("/out"), 1)
+    monkeypatch.setattr(
+        run, "chosen", lambda arm: {"episodic_size": 1000} if arm == "er-agem" else {}
+    )
+    assert run.unchosen(jobs) == ["dqn-ewc", "er-gem"]
+    assert run.unchosen(run.benchmark_jobs(Path("/out"), 1, ["dqn-er", "references"])) == []
+    assert run.unchosen(run.search_jobs(Path("/out"))) == []  # the search runs each setting
