@@ -13,9 +13,11 @@ for the schedule's 60,000 steps). Run from the repository root, in a frozen work
     .venv/bin/python experiments/benchmark/run.py status      # what is finished, what is left
 
 ``--out`` (default runs/benchmark) holds the run directories; ``--jobs`` runs at once (default 2);
-``--seeds`` per arm. Resumable: a finished run (results.json) is skipped, a partial one resumes
-from its checkpoints. Runs go seed by seed across the arms, so a study stopped early has every
-arm at about the same number of seeds.
+``--seeds`` per arm. Resumable: a finished run (results.json) is skipped, and so is one already
+collected into ``--dest`` (default results/benchmark: the committed runs, their run directories
+perhaps gone with another machine); a partial one resumes from its checkpoints. Runs go seed
+by seed across the arms, so a study stopped early has every arm at about the same number of
+seeds.
 """
 
 from __future__ import annotations
@@ -314,6 +316,23 @@ def job_state(job: Job, out: Path, collected: Path | None = None) -> str:
     return "partial" if job.run_dir.is_dir() else "to run"
 
 
+def not_collected(jobs: Sequence[Job], out: Path, collected: Path) -> list[Job]:
+    """``jobs`` less those whose collected copy under ``collected`` (``out``'s layout) is
+    finished or diverged: such a run is done even where its run directory is not."""
+    return [j for j in jobs if not Job(collected / j.run_dir.relative_to(out), j.preset, j.seed,
+                                       j.config).done()]  # fmt: skip
+
+
+def run_uncollected(jobs: Sequence[Job], out: Path, collected: Path, jobs_at_once: int) -> int:
+    """:func:`run_jobs` of the ``jobs`` not collected into ``collected`` yet (those skipped are
+    counted on stdout); the failures' count."""
+    todo = not_collected(jobs, out, collected)
+    if skipped := len(jobs) - len(todo):
+        print(f"already collected in {collected}, skipped: {skipped} of {len(jobs)} runs",
+              flush=True)  # fmt: skip
+    return run_jobs(todo, jobs_at_once)
+
+
 def status(jobs: Sequence[Job], out: Path, collected: Path | None = None) -> dict[str, int]:
     """Print a line per group of runs (their directory under ``out`` less the seed) with its
     counts, and return the totals by state (:func:`job_state`)."""
@@ -396,7 +415,7 @@ def main() -> int:
         print(f"left for later (no setting chosen by the search yet: run.py choose): "
               f"{', '.join(waiting)}", flush=True)  # fmt: skip
         jobs = [j for j in jobs if j.preset not in waiting or "arms" not in j.run_dir.parts]
-    return 1 if run_jobs(jobs, args.jobs) else 0
+    return 1 if run_uncollected(jobs, out, args.dest.resolve(), args.jobs) else 0
 
 
 if __name__ == "__main__":

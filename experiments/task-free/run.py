@@ -15,9 +15,9 @@ are not run again here. Run from the repository root, in a frozen worktree::
 
 ``--out`` (default runs/task-free) holds the run directories as
 ``<schedule>/<boundaries>/<arm>/seed<k>``; ``--jobs`` runs at once (default 2). Resumable as the
-benchmark's driver is: a finished run is skipped, a partial one resumes. An arm whose setting
-the benchmark's search has not chosen yet (experiments/benchmark/chosen.json) is left for later,
-and said so.
+benchmark's driver is: a finished run is skipped (in ``--out`` or collected into ``--dest``), a
+partial one resumes. An arm whose setting the benchmark's search has not chosen yet
+(experiments/benchmark/chosen.json) is left for later, and said so.
 """
 
 from __future__ import annotations
@@ -149,7 +149,8 @@ def main() -> int:
         print(f"left for later (no setting chosen by the benchmark's search yet): "
               f"{', '.join(waiting)}", flush=True)  # fmt: skip
     os.environ.setdefault("PYTHONUNBUFFERED", "1")
-    return 1 if bench.run_jobs(jobs(out, args.seeds, modes), args.jobs) else 0
+    todo = jobs(out, args.seeds, modes)
+    return 1 if bench.run_uncollected(todo, out, args.dest.resolve(), args.jobs) else 0
 
 
 if __name__ == "__main__":

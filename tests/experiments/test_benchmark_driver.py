@@ -133,3 +133,36 @@ def test_searched_arms_without_a_chosen_setting_are_named(monkeypatch: pytest.Mo
     assert run.unchosen(jobs) == ["dqn-ewc", "er-gem"]
     assert run.unchosen(run.benchmark_jobs(Path("/out"), 1, ["dqn-er", "references"])) == []
     assert run.unchosen(run.search_jobs(Path("/out"))) == []  # the search runs each setting
+
+
+def test_runs_already_collected_are_not_run_again(tmp_path: Path) -> None:
+    out, dest = tmp_path / "runs", tmp_path / "results"
+    jobs = run.benchmark_jobs(out, 4, ["dqn-er"])
+    finished = dest / jobs[0].run_dir.relative_to(out)  # collected, its run directory gone
+    finished.mkdir(parents=True)
+    (finished / "results.json").write_text("{}")
+    diverged = dest / jobs[1].run_dir.relative_to(out)
+    diverged.mkdir(parents=True)
+    (diverged / "diverged.txt").write_text("ERROR run stopped: loss is inf at step 9\n")
+    unfinished = dest / jobs[2].run_dir.relative_to(out)  # a copy without results is not done
+    unfinished.mkdir(parents=True)
+    (unfinished / "config.json").write_text("{}")
+    assert run.not_collected(jobs, out, dest) == jobs[2:]
+    assert run.not_collected(jobs, out, tmp_path / "nothing") == jobs
+
+
+def test_run_uncollected_runs_nothing_already_collected(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out, dest = tmp_path / "runs", tmp_path / "results"
+    jobs = run.benchmark_jobs(out, 1, ["dqn-er"])
+    for job in jobs:
+        copy = dest / job.run_dir.relative_to(out)
+        copy.mkdir(parents=True)
+        (copy / "results.json").write_text("{}")
+    assert run.run_uncollected(jobs, out, dest, 1) == 0
+    assert capsys.readouterr().out.splitlines() == [
+        f"already collected in {dest}, skipped: 1 of 1 runs",
+        "0 of 0 runs finished; 0 to run",
+    ]
+    assert not out.exists()  # nothing was started
