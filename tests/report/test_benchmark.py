@@ -119,7 +119,7 @@ def test_the_section_reports_forward_transfer_and_the_reference_levels() -> None
     # the reference table: default has one single-task run of area 0.1 and final 0.36
     assert any(line.startswith("| straight | 1 | 0.100 | 0.360 |") for line in table)
     # forward transfer of the run: (0.2 - 0.1) / 0.4 on default, none on inverted: 0.250
-    row = next(line for line in table if line.startswith("| dqn-er [straight > "))
+    row = next(line for line in table if line.startswith("| dqn-er | "))
     assert "0.250 [0.250, 0.250]" in row
 
 

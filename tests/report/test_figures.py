@@ -241,3 +241,38 @@ def test_written_figures_have_the_resolution_the_legibility_assumes(tmp_path: Pa
             dpi = im.info["dpi"][0]
             assert dpi == pytest.approx(figures.DPI, abs=0.1)  # PNG stores pixels per metre
             assert im.size[0] <= figures.WIDTH_IN * figures.DPI + 1, rel
+
+
+def test_the_profile_names_presets_within_its_schedule_and_bands_take_their_line_s_colour(
+    tmp_path: Path,
+) -> None:
+    runs = []
+    # dqn-agem's one run has no band: the bands' colours must not shift along by one
+    for preset, seeds in (("dqn-agem", (1,)), ("dqn-er", (1, 2)), ("er-agem", (1, 2))):
+        for seed in seeds:
+            doc = results_doc(preset, seed, [3, 2, 1], [3, 2, 1], schema=2, matrix=MATRIX)
+            runs += _runs(tmp_path / f"{preset}-{seed}", doc)
+    # dqn-er also ran on a second schedule (a single-task reference, say): its label names the
+    # schedule, which the profile's title already gives
+    single = results_doc(
+        "dqn-er", 1, [3], [3], tracks=("straight",), schema=2, matrix=[[0.1], [0.2]]
+    )
+    runs += _runs(tmp_path / "single", single)
+    members = [g for g in group_runs(runs) if len(g.signature) == 3]
+    assert "[" in next(g.label for g in members if g.preset == "dqn-er")
+    fig = _drawn(figures.draw_profile(members))
+    (ax,) = fig.axes
+    legend = ax.get_legend()
+    assert legend is not None
+    texts = [t.get_text() for t in legend.get_texts()]
+    assert texts == ["dqn-agem (1)", "dqn-er (2)", "er-agem (2)"]
+    bands = ax.collections
+    assert len(bands) == 2
+    for line, band in zip(ax.get_lines()[1:], bands, strict=True):
+        assert np.allclose(band.get_facecolor()[0][:3], colors_rgb(line.get_color()))
+
+
+def colors_rgb(colour: object) -> tuple[float, float, float]:
+    from matplotlib.colors import to_rgb
+
+    return to_rgb(colour)  # type: ignore[arg-type]

@@ -230,6 +230,13 @@ def test_same_preset_on_two_schedules_is_not_averaged(tmp_path: Path) -> None:
         "qtable [straight > straight (scene=inverted)]",
         "qtable [straight > zero > slalom]",
     ]
+    md = (tmp_path / "out" / "tables.md").read_text()
+    # under its schedule's heading a group is named without the schedule; the Runs table,
+    # which lists every schedule's runs together, keeps the whole label
+    schedule_part, runs_part = md.split("\n## Runs\n")
+    assert "| qtable | 1 |" in schedule_part
+    assert "[straight" not in schedule_part
+    assert "| qtable [straight > zero > slalom] | 1 |" in runs_part
 
 
 def test_summarize() -> None:

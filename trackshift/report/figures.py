@@ -540,7 +540,7 @@ def learning_curve_figure(group: Group, out_dir: Path, rel: str, log: FigureLog)
 def draw_profile(members: Sequence[Group]) -> Figure | str:
     """Performance profiles of one schedule's presets: the fraction of runs whose final average
     reward per step exceeds tau, with a 95% stratified-bootstrap band (as rliable plots them)."""
-    finals = {g.label: [t["final_average"] for t in g.transfer_runs()] for g in members}
+    finals = {g.name: [t["final_average"] for t in g.transfer_runs()] for g in members}
     finals = {k: v for k, v in finals.items() if v}
     if not finals:
         return (
@@ -554,10 +554,11 @@ def draw_profile(members: Sequence[Group]) -> Figure | str:
     ax = fig.add_subplot()
     for label, values in finals.items():
         curve = performance_profile(values, taus)
-        ax.plot(taus, curve, linewidth=1.5, label=f"{label} ({len(values)})")
+        (line,) = ax.plot(taus, curve, linewidth=1.5, label=f"{label} ({len(values)})")
         if len(values) > 1:
             low, high = profile_band(values, taus)
-            ax.fill_between(taus, low, high, alpha=0.15)
+            # the line's own colour: left alone, the band takes the next one in the cycle
+            ax.fill_between(taus, low, high, alpha=0.15, color=line.get_color())
     ax.set_xlabel("final average reward per step (tau)")
     ax.set_ylabel("fraction of runs with score > tau")
     ax.set_ylim(-0.02, 1.02)

@@ -109,9 +109,18 @@ class Group:
     """Runs of one preset on one schedule."""
 
     label: str
+    """What tells it from every other group of the report (the schedule too, when the preset
+    ran on more than one)."""
     preset: str
     signature: tuple[tuple[str, str], ...]
     runs: list[Run]
+    name: str = ""
+    """What tells it from the other groups on its schedule (the label less the schedule): the
+    row label of the schedule's own tables and figures; empty means the label."""
+
+    def __post_init__(self) -> None:
+        if not self.name:
+            self.name = self.label
 
     @property
     def columns(self) -> list[str]:
@@ -225,7 +234,7 @@ def group_runs(runs: Sequence[Run]) -> list[Group]:
     defaults = _learner_defaults()
     groups = []
     for (preset, sig), members in sorted(by_key.items(), key=lambda kv: (kv[0][0], kv[0][1])):
-        label = preset if per_preset[preset] == 1 else f"{preset} [{schedule_text(sig)}]"
+        on_more = per_preset[preset] > 1
         settings = [learner_settings(r) for r in members]
         varying = _varying(settings)
         variants: dict[tuple[str, ...], list[Run]] = {}
@@ -235,7 +244,10 @@ def group_runs(runs: Sequence[Run]) -> list[Group]:
         for values, variant in sorted(variants.items()):
             shown = ", ".join(f"{k}={v}" for k, v in zip(varying, values, strict=True))
             variant.sort(key=lambda r: (r.seed, r.run_id))
-            groups.append(Group(f"{label} ({shown})" if shown else label, preset, sig, variant))
+            name = f"{preset} ({shown})" if shown else preset
+            label = f"{preset} [{schedule_text(sig)}]" if on_more else preset
+            label = f"{label} ({shown})" if shown else label
+            groups.append(Group(label, preset, sig, variant, name))
     return groups
 
 
@@ -347,7 +359,7 @@ def markdown(
                 ]
             rows = []
             for g in members:
-                row = [g.label, str(len(g.runs))]
+                row = [g.name, str(len(g.runs))]
                 for part, _ in PARTS:
                     row += [g.phase(part, i, metric).text(fmt) for i in range(len(cols))]
                     row.append(g.phase(part, None, metric).text(fmt))
@@ -460,7 +472,7 @@ def _matrix_tables(members: Sequence[Group], cols: list[str]) -> list[str]:
         if cells is None:
             continue
         runs = max(c.n for row in cells for c in row)
-        out += ["", f"{g.label}, task x policy matrix (reward per step; runs: {runs}):", ""]
+        out += ["", f"{g.name}, task x policy matrix (reward per step; runs: {runs}):", ""]
         head = ["policy", *cols]
         rows = [[matrix_row_label(i), *(c.text(f3) for c in row)] for i, row in enumerate(cells)]
         out += _md_table(head, rows)
@@ -483,7 +495,7 @@ def _convergence_section(members: Sequence[Group], cols: list[str]) -> list[str]
     for g in members:
         holds = g.holds()
         if not holds:
-            rows.append([g.label, "0", *["–"] * (2 * len(cols))])
+            rows.append([g.name, "0", *["–"] * (2 * len(cols))])
             continue
         steps, befores = [], []
         for j in range(len(cols)):
@@ -493,7 +505,7 @@ def _convergence_section(members: Sequence[Group], cols: list[str]) -> list[str]
                 text = f"{text} (held in {n_held} of {len(holds)})"
             steps.append(text)
             befores.append(before.text(_fmt(1)))
-        rows.append([g.label, str(len(holds)), *steps, *befores])
+        rows.append([g.name, str(len(holds)), *steps, *befores])
     head = ["preset", "runs"]
     head += [f"hold step {c.split(' ')[0]}" for c in cols]
     head += [f"line losses before {c.split(' ')[0]}" for c in cols]
@@ -521,14 +533,14 @@ def _interval_section(members: Sequence[Group]) -> list[str]:
     probability that a preset improves on :data:`BASELINE` (trackshift/report/intervals.py)."""
     scores = {
         # a score a run does not define (no forgetting with one sub-task) is left out
-        g.label: {
+        g.name: {
             k: [t[k] for t in g.transfer_runs() if t[k] is not None] for k, _, _ in INTERVAL_SCORES
         }
         for g in members
     }
     if not any(v for s in scores.values() for v in s.values()):
         return []
-    base = next((g.label for g in members if g.preset == BASELINE), None)
+    base = next((g.name for g in members if g.preset == BASELINE), None)
     out = ["", "### Over runs: interquartile mean [95% interval]", ""]
     out.append(
         "IQM of the runs' scores with a 95% percentile interval from 2,000 bootstrap resamples "
@@ -550,15 +562,15 @@ def _interval_section(members: Sequence[Group]) -> list[str]:
             head += [f"{title} minus {BASELINE}", f"{title} P(improves on {BASELINE})"]
     rows = []
     for g in members:
-        s = scores[g.label]
-        row = [g.label, str(len(s[INTERVAL_SCORES[0][0]]))]
+        s = scores[g.name]
+        row = [g.name, str(len(s[INTERVAL_SCORES[0][0]]))]
         for key, _, sign in INTERVAL_SCORES:
             values = s[key]
             row.append(bootstrap(iqm, values).text(4) if values else "–")
             if base is None:
                 continue
             theirs = scores[base][key]
-            if g.label == base or not values or not theirs:
+            if g.name == base or not values or not theirs:
                 row += ["–", "–"]
             else:
                 row.append(bootstrap(_iqm_difference, values, theirs).text(4))
@@ -589,9 +601,9 @@ def _transfer_section(members: Sequence[Group], cols: list[str]) -> list[str]:
     rows = []
     for g, tr in with_data:
         if not tr:
-            rows.append([g.label, "0", *["–"] * (len(head) - 2)])
+            rows.append([g.name, "0", *["–"] * (len(head) - 2)])
             continue
-        row = [g.label, str(len(tr))]
+        row = [g.name, str(len(tr))]
         row += [summarize([t[k] for t in tr]).text(f4) for k, _ in TRANSFER_SCALARS]
         for key in ("forgetting", "forgetting_from_best"):
             row += [summarize([t[key][j] for t in tr]).text(f4) for j in range(len(cols) - 1)]
@@ -649,7 +661,7 @@ def _reference_section(members: Sequence[Group], every_run: Sequence[Run]) -> li
         steps = benchmark.finite([s["mean_recovery"] for s in scores])
         rows.append(
             [
-                g.label,
+                g.name,
                 str(len(g.runs)),
                 bootstrap(iqm, ft).text(3) if ft else "–",
                 f"{sum(flags)} of {len(flags)}" if flags else "–",
