@@ -17,7 +17,8 @@ for the schedule's 60,000 steps). Run from the repository root, in a frozen work
 collected into ``--dest`` (default results/benchmark: the committed runs, their run directories
 perhaps gone with another machine); a partial one resumes from its checkpoints. Runs go seed
 by seed across the arms, so a study stopped early has every arm at about the same number of
-seeds.
+seeds. ``collect`` copies only what ``--dest`` lacks: a run whose files differ from its copy
+there is named and left alone (exit status 1), so a committed result is never overwritten.
 """
 
 from __future__ import annotations
@@ -356,18 +357,42 @@ def status(jobs: Sequence[Job], out: Path, collected: Path | None = None) -> dic
 SMALL_FILES = ("results.json", "config.json", "episodes.csv")
 
 
-def collect(out: Path, dest: Path) -> None:
+def _copy_new(source: Path, target: Path) -> str:
+    """Copy ``source`` to ``target`` unless ``target`` exists: "copied", "same" (byte for byte)
+    or "differs" (the copy already there is kept: a committed result is never overwritten)."""
+    if not target.exists():
+        shutil.copy2(source, target)
+        return "copied"
+    return "same" if target.read_bytes() == source.read_bytes() else "differs"
+
+
+def collect(out: Path, dest: Path) -> int:
     """Copy every finished run's small files from ``out`` into ``dest`` (same layout), and of
-    every diverged run its config and the log lines that record the divergence."""
-    count = diverged = 0
+    every diverged run its config and the log lines that record the divergence.
+
+    A file already in ``dest`` is left as it is; one that differs from the run's is named.
+
+    :returns: how many runs differ from their copy in ``dest``.
+    """
+    new = same = diverged = 0
+    differ: list[Path] = []
     for results in sorted(out.glob("**/results.json")):
         run_dir = results.parent
         target = dest / run_dir.relative_to(out)
         target.mkdir(parents=True, exist_ok=True)
-        for name in SMALL_FILES:
-            if (run_dir / name).exists():
-                shutil.copy2(run_dir / name, target / name)
-        count += 1
+        outcomes = {
+            name: _copy_new(run_dir / name, target / name)
+            for name in SMALL_FILES
+            if (run_dir / name).exists()
+        }
+        if "differs" in outcomes.values():
+            names = ", ".join(n for n, o in outcomes.items() if o == "differs")
+            print(f"{target}: {names} differ from {run_dir}'s; the copy in {dest} is kept")
+            differ.append(target)
+        elif "copied" in outcomes.values():
+            new += 1
+        else:
+            same += 1
     for log in sorted(out.glob("**/logs/inproc.log")):
         run_dir = log.parent.parent
         if not _diverged(run_dir):
@@ -380,7 +405,11 @@ def collect(out: Path, dest: Path) -> None:
         if (run_dir / "config.json").exists():
             shutil.copy2(run_dir / "config.json", target / "config.json")
         diverged += 1
-    print(f"{count} runs copied into {dest}; {diverged} diverged runs recorded")
+    print(
+        f"{new} runs copied into {dest}, {same} already there; {diverged} diverged runs recorded"
+        + (f"; {len(differ)} differ from the copy there (kept)" if differ else "")
+    )
+    return len(differ)
 
 
 def main() -> int:
@@ -400,8 +429,7 @@ def main() -> int:
         parser.error(f"--only: unknown {', '.join(unknown)}; known: {', '.join(ARMS)}, references")
     out = args.out.resolve()
     if args.what == "collect":
-        collect(out, args.dest)
-        return 0
+        return 1 if collect(out, args.dest) else 0
     if args.what == "choose":
         choose(out, HERE / "chosen.json")
         return 0

@@ -133,8 +133,7 @@ def main() -> int:
         parser.error("--jobs: at least 1")
     out = args.out.resolve()
     if args.what == "collect":
-        bench.collect(out, args.dest)
-        return 0
+        return 1 if bench.collect(out, args.dest) else 0
     if args.what == "summary":
         from summary import print_summary
 
