@@ -28,6 +28,7 @@ import json
 import math
 import os
 import shutil
+import statistics
 import subprocess
 import sys
 import time
@@ -334,10 +335,31 @@ def run_uncollected(jobs: Sequence[Job], out: Path, collected: Path, jobs_at_onc
     return run_jobs(todo, jobs_at_once)
 
 
+def train_wall_s(job: Job, out: Path, collected: Path | None = None) -> float | None:
+    """A finished run's wall-clock seconds of training (results.json's ``timing``, the
+    evaluations running beside it), from its run directory or its collected copy; None when
+    absent or not a positive number (results.json is data, read as such)."""
+    where = [job.run_dir]
+    if collected is not None:
+        where.append(collected / job.run_dir.relative_to(out))
+    for run_dir in where:
+        try:
+            doc = json.loads((run_dir / "results.json").read_text())
+        except (OSError, ValueError):
+            continue
+        timing = doc.get("timing") if isinstance(doc, dict) else None
+        value = timing.get("train_wall_s") if isinstance(timing, dict) else None
+        if isinstance(value, int | float) and math.isfinite(value) and value > 0:
+            return float(value)
+    return None
+
+
 def status(jobs: Sequence[Job], out: Path, collected: Path | None = None) -> dict[str, int]:
     """Print a line per group of runs (their directory under ``out`` less the seed) with its
-    counts, and return the totals by state (:func:`job_state`)."""
+    counts and its finished runs' median wall time, and return the totals by state
+    (:func:`job_state`)."""
     groups: dict[str, dict[str, int]] = {}
+    walls: dict[str, list[float]] = {}
     totals: dict[str, int] = {}
     for job in jobs:
         state = job_state(job, out, collected)
@@ -345,9 +367,13 @@ def status(jobs: Sequence[Job], out: Path, collected: Path | None = None) -> dic
         counts = groups.setdefault(group, {})
         counts[state] = counts.get(state, 0) + 1
         totals[state] = totals.get(state, 0) + 1
+        wall = train_wall_s(job, out, collected) if state == "finished" else None
+        walls.setdefault(group, []).extend([] if wall is None else [wall])
     width = max((len(g) for g in groups), default=0)
     for group, counts in groups.items():
         text = ", ".join(f"{n} {state}" for state, n in sorted(counts.items()))
+        if walls[group]:
+            text += f" (median {statistics.median(walls[group]):,.0f} s a run)"
         print(f"{group:<{width}}  {text}")
     summary = ", ".join(f"{n} {state}" for state, n in sorted(totals.items()))
     print(f"{len(jobs)} runs: {summary}")

@@ -189,3 +189,20 @@ def test_collect_copies_new_runs_and_never_overwrites_a_collected_one(
     assert printed.endswith("0 runs copied into " + f"{dest}, 1 already there; 0 diverged runs "
                             "recorded; 1 differ from the copy there (kept)\n")  # fmt: skip
     assert (dest / "arms" / "dqn-er" / "seed2" / "results.json").read_text() == '{"run": "seed2"}'
+
+
+def test_status_gives_each_group_s_median_wall_time(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "runs"
+    jobs = run.benchmark_jobs(out, 4, ["dqn-er"])
+    walls = ['{"timing": {"train_wall_s": 300.0}}', '{"timing": {"train_wall_s": 500.0}}',
+             '{"timing": {"train_wall_s": "fast"}}']  # fmt: skip
+    for job, text in zip(jobs, walls, strict=False):
+        job.run_dir.mkdir(parents=True)
+        (job.run_dir / "results.json").write_text(text)
+    run.status(jobs, out)
+    lines = capsys.readouterr().out.splitlines()
+    # the third run's timing is not a number: it counts as finished but not in the median
+    assert lines[0] == "arms/dqn-er  3 finished, 1 to run (median 400 s a run)"
+    assert run.train_wall_s(jobs[2], out) is None and run.train_wall_s(jobs[3], out) is None
