@@ -432,8 +432,8 @@ def collect(out: Path, dest: Path) -> int:
             shutil.copy2(run_dir / "config.json", target / "config.json")
         diverged += 1
     print(
-        f"{new} runs copied into {dest}, {same} already there; {diverged} diverged runs recorded"
-        + (f"; {len(differ)} differ from the copy there (kept)" if differ else "")
+        f"runs collected into {dest}: {new} new, {same} already there, {diverged} diverged "
+        "recorded" + (f", {len(differ)} differing from the copy there (kept)" if differ else "")
     )
     return len(differ)
 

@@ -178,16 +178,16 @@ def test_collect_copies_new_runs_and_never_overwrites_a_collected_one(
         (run_dir / "results.json").write_text(f'{{"run": "{run_dir.name}"}}')
         (run_dir / "episodes.csv").write_text("episode\n1\n")
     assert run.collect(out, dest) == 0
-    assert capsys.readouterr().out.endswith("2 runs copied into " + f"{dest}, 0 already there; "
-                                            "0 diverged runs recorded\n")  # fmt: skip
+    assert capsys.readouterr().out.endswith(f"runs collected into {dest}: 2 new, 0 already "
+                                            "there, 0 diverged recorded\n")  # fmt: skip
     assert (dest / "arms" / "dqn-er" / "seed1" / "results.json").read_text() == '{"run": "seed1"}'
     # a rerun in the run directory that came out differently: the committed copy stands
     (second / "results.json").write_text('{"run": "again"}')
     assert run.collect(out, dest) == 1
     printed = capsys.readouterr().out
     assert "seed2: results.json differ from" in printed
-    assert printed.endswith("0 runs copied into " + f"{dest}, 1 already there; 0 diverged runs "
-                            "recorded; 1 differ from the copy there (kept)\n")  # fmt: skip
+    assert printed.endswith(f"runs collected into {dest}: 0 new, 1 already there, 0 diverged "
+                            "recorded, 1 differing from the copy there (kept)\n")  # fmt: skip
     assert (dest / "arms" / "dqn-er" / "seed2" / "results.json").read_text() == '{"run": "seed2"}'
 
 
