@@ -27,7 +27,6 @@ import argparse
 import json
 import math
 import os
-import shutil
 import statistics
 import subprocess
 import sys
@@ -303,14 +302,24 @@ def run_jobs(jobs: Sequence[Job], jobs_at_once: int) -> int:
     return failures
 
 
+def collected_copy(job: Job, out: Path, collected: Path) -> Path:
+    """Where ``job``'s run lies among the collected results (``out``'s layout under
+    ``collected``)."""
+    return collected / job.run_dir.relative_to(out)
+
+
+def _places(job: Job, out: Path, collected: Path | None) -> list[Path]:
+    """Where ``job``'s run may be found: its run directory, then its collected copy."""
+    if collected is None:
+        return [job.run_dir]
+    return [job.run_dir, collected_copy(job, out, collected)]
+
+
 def job_state(job: Job, out: Path, collected: Path | None = None) -> str:
     """``finished``, ``diverged``, ``partial`` (its run directory exists, unfinished) or
     ``to run``; a run already among the collected results (``collected``: ``out``'s layout,
     the run directory perhaps gone) counts as it is there."""
-    where = [job.run_dir]
-    if collected is not None:
-        where.append(collected / job.run_dir.relative_to(out))
-    for run_dir in where:
+    for run_dir in _places(job, out, collected):
         if (run_dir / "results.json").exists():
             return "finished"
         if _diverged(run_dir):
@@ -321,7 +330,7 @@ def job_state(job: Job, out: Path, collected: Path | None = None) -> str:
 def not_collected(jobs: Sequence[Job], out: Path, collected: Path) -> list[Job]:
     """``jobs`` less those whose collected copy under ``collected`` (``out``'s layout) is
     finished or diverged: such a run is done even where its run directory is not."""
-    return [j for j in jobs if not Job(collected / j.run_dir.relative_to(out), j.preset, j.seed,
+    return [j for j in jobs if not Job(collected_copy(j, out, collected), j.preset, j.seed,
                                        j.config).done()]  # fmt: skip
 
 
@@ -339,10 +348,7 @@ def train_wall_s(job: Job, out: Path, collected: Path | None = None) -> float | 
     """A finished run's wall-clock seconds of training (results.json's ``timing``, the
     evaluations running beside it), from its run directory or its collected copy; None when
     absent or not a positive number (results.json is data, read as such)."""
-    where = [job.run_dir]
-    if collected is not None:
-        where.append(collected / job.run_dir.relative_to(out))
-    for run_dir in where:
+    for run_dir in _places(job, out, collected):
         try:
             doc = json.loads((run_dir / "results.json").read_text())
         except (OSError, ValueError):
@@ -367,8 +373,10 @@ def status(jobs: Sequence[Job], out: Path, collected: Path | None = None) -> dic
         counts = groups.setdefault(group, {})
         counts[state] = counts.get(state, 0) + 1
         totals[state] = totals.get(state, 0) + 1
+        group_walls = walls.setdefault(group, [])
         wall = train_wall_s(job, out, collected) if state == "finished" else None
-        walls.setdefault(group, []).extend([] if wall is None else [wall])
+        if wall is not None:
+            group_walls.append(wall)
     width = max((len(g) for g in groups), default=0)
     for group, counts in groups.items():
         text = ", ".join(f"{n} {state}" for state, n in sorted(counts.items()))
@@ -383,13 +391,22 @@ def status(jobs: Sequence[Job], out: Path, collected: Path | None = None) -> dic
 SMALL_FILES = ("results.json", "config.json", "episodes.csv")
 
 
-def _copy_new(source: Path, target: Path) -> str:
-    """Copy ``source`` to ``target`` unless ``target`` exists: "copied", "same" (byte for byte)
-    or "differs" (the copy already there is kept: a committed result is never overwritten)."""
+def _write_new(target: Path, data: bytes) -> str:
+    """Write ``data`` to ``target`` unless ``target`` exists: "copied", "same" (byte for byte)
+    or "differs" (the file already there is kept: a committed result is never overwritten)."""
     if not target.exists():
-        shutil.copy2(source, target)
+        target.write_bytes(data)
         return "copied"
-    return "same" if target.read_bytes() == source.read_bytes() else "differs"
+    return "same" if target.read_bytes() == data else "differs"
+
+
+def _named_if_differing(target: Path, source: Path, outcomes: dict[str, str]) -> bool:
+    """Whether any of :func:`_write_new`'s ``outcomes`` (file name: outcome) is "differs";
+    those files are named on stdout."""
+    names = [name for name, outcome in outcomes.items() if outcome == "differs"]
+    if names:
+        print(f"{target}: {', '.join(names)} differ from {source}'s; the copy there is kept")
+    return bool(names)
 
 
 def collect(out: Path, dest: Path) -> int:
@@ -407,13 +424,11 @@ def collect(out: Path, dest: Path) -> int:
         target = dest / run_dir.relative_to(out)
         target.mkdir(parents=True, exist_ok=True)
         outcomes = {
-            name: _copy_new(run_dir / name, target / name)
+            name: _write_new(target / name, (run_dir / name).read_bytes())
             for name in SMALL_FILES
             if (run_dir / name).exists()
         }
-        if "differs" in outcomes.values():
-            names = ", ".join(n for n, o in outcomes.items() if o == "differs")
-            print(f"{target}: {names} differ from {run_dir}'s; the copy in {dest} is kept")
+        if _named_if_differing(target, run_dir, outcomes):
             differ.append(target)
         elif "copied" in outcomes.values():
             new += 1
@@ -427,9 +442,12 @@ def collect(out: Path, dest: Path) -> int:
         target.mkdir(parents=True, exist_ok=True)
         lines = [ln for ln in log.read_text(errors="replace").splitlines() if "diverged" in ln
                  or _STOPPED in ln]  # fmt: skip
-        (target / DIVERGED).write_text("\n".join(lines) + "\n")
+        outcomes = {DIVERGED: _write_new(target / DIVERGED, ("\n".join(lines) + "\n").encode())}
         if (run_dir / "config.json").exists():
-            shutil.copy2(run_dir / "config.json", target / "config.json")
+            config = (run_dir / "config.json").read_bytes()
+            outcomes["config.json"] = _write_new(target / "config.json", config)
+        if _named_if_differing(target, run_dir, outcomes):
+            differ.append(target)
         diverged += 1
     print(
         f"runs collected into {dest}: {new} new, {same} already there, {diverged} diverged "

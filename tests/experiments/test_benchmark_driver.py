@@ -104,6 +104,12 @@ def test_a_diverged_run_is_finished_and_collect_keeps_the_record(tmp_path: Path)
     assert (kept / "config.json").exists() and not (kept / "logs").exists()
     assert run._diverged(kept) and run.Job(kept, "dqn-ewc", 101, "").done()
     assert not (dest / "search" / "dqn-ewc-ewc_lambda100").exists()
+    # the record, once collected, is kept as it is, like any collected file
+    (bad / "logs" / "inproc.log").write_text(
+        "ERROR run stopped: loss is nan at step 2 (diverged)\n"
+    )
+    assert run.collect(out, dest) == 1
+    assert "loss is inf at step 40163" in (kept / "diverged.txt").read_text()
 
 
 def test_status_counts_each_group_s_runs_by_state(

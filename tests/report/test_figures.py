@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from matplotlib import colormaps
 from matplotlib.collections import PathCollection
+from matplotlib.colors import to_rgb
 from matplotlib.figure import Figure
 from matplotlib.image import AxesImage
 from matplotlib.patches import Rectangle
@@ -269,10 +270,4 @@ def test_the_profile_names_presets_within_its_schedule_and_bands_take_their_line
     bands = ax.collections
     assert len(bands) == 2
     for line, band in zip(ax.get_lines()[1:], bands, strict=True):
-        assert np.allclose(band.get_facecolor()[0][:3], colors_rgb(line.get_color()))
-
-
-def colors_rgb(colour: object) -> tuple[float, float, float]:
-    from matplotlib.colors import to_rgb
-
-    return to_rgb(colour)  # type: ignore[arg-type]
+        assert np.allclose(band.get_facecolor()[0][:3], to_rgb(line.get_color()))

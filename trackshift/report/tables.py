@@ -114,13 +114,9 @@ class Group:
     preset: str
     signature: tuple[tuple[str, str], ...]
     runs: list[Run]
-    name: str = ""
+    name: str
     """What tells it from the other groups on its schedule (the label less the schedule): the
-    row label of the schedule's own tables and figures; empty means the label."""
-
-    def __post_init__(self) -> None:
-        if not self.name:
-            self.name = self.label
+    row label of the schedule's own tables and figures."""
 
     @property
     def columns(self) -> list[str]:
@@ -244,10 +240,10 @@ def group_runs(runs: Sequence[Run]) -> list[Group]:
         for values, variant in sorted(variants.items()):
             shown = ", ".join(f"{k}={v}" for k, v in zip(varying, values, strict=True))
             variant.sort(key=lambda r: (r.seed, r.run_id))
-            name = f"{preset} ({shown})" if shown else preset
-            label = f"{preset} [{schedule_text(sig)}]" if on_more else preset
-            label = f"{label} ({shown})" if shown else label
-            groups.append(Group(label, preset, sig, variant, name))
+            variant_text = f" ({shown})" if shown else ""
+            where = f" [{schedule_text(sig)}]" if on_more else ""
+            label = f"{preset}{where}{variant_text}"
+            groups.append(Group(label, preset, sig, variant, f"{preset}{variant_text}"))
     return groups
 
 
