@@ -15,10 +15,11 @@ for the schedule's 60,000 steps). Run from the repository root, in a frozen work
 ``--out`` (default runs/benchmark) holds the run directories; ``--jobs`` runs at once (default 2);
 ``--seeds`` per arm. Resumable: a finished run (results.json) is skipped, and so is one already
 collected into ``--dest`` (default results/benchmark: the committed runs, their run directories
-perhaps gone with another machine); a partial one resumes from its checkpoints. Runs go seed
-by seed across the arms, so a study stopped early has every arm at about the same number of
-seeds. ``collect`` copies only what ``--dest`` lacks: a run whose files differ from its copy
-there is named and left alone (exit status 1), so a committed result is never overwritten.
+perhaps gone with another machine; the search's go to results/benchmark-search); a partial one
+resumes from its checkpoints. Runs go seed by seed across the arms, so a study stopped early has
+every arm at about the same number of seeds. ``collect`` copies only what ``--dest`` lacks: a
+run whose files differ from its copy there is named and left alone (exit status 1), so a
+committed result is never overwritten.
 """
 
 from __future__ import annotations
@@ -79,6 +80,8 @@ SEARCH: dict[str, list[dict[str, Any]]] = {
 """The new arms' search: one setting at a time, the rest at the preset's values."""
 SEARCH_SEEDS = (101, 102)
 """Seeds of the search, apart from the benchmark's 1..10 so that no benchmark run chose them."""
+SEARCH_DIR = "search"
+"""The search's runs under ``--out``, collected beside ``--dest`` (:func:`collected_at`)."""
 
 
 def _subtask(overrides: dict[str, Any], steps: int) -> str:
@@ -208,7 +211,7 @@ def choose(out: Path, dest: Path) -> None:
     for arm, values in SEARCH.items():
         scored = []
         for learner in values:
-            where = out / "search" / f"{arm}-{_tag(learner)}"
+            where = out / SEARCH_DIR / f"{arm}-{_tag(learner)}"
             if any(_diverged(d) for d in sorted(where.glob("seed*"))):
                 print(f"{arm} {learner}: diverged (a non-finite loss stopped a run): out")
                 scored.append((len(SEARCH_SEEDS), float("-inf"), float("-inf"), learner))
@@ -257,7 +260,7 @@ def search_jobs(out: Path) -> list[Job]:
     for seed in SEARCH_SEEDS:
         for arm, values in SEARCH.items():
             for learner in values:
-                run_dir = out / "search" / f"{arm}-{_tag(learner)}" / f"seed{seed}"
+                run_dir = out / SEARCH_DIR / f"{arm}-{_tag(learner)}" / f"seed{seed}"
                 jobs.append(Job(run_dir, arm, seed, arm_config(learner)))
     return jobs
 
@@ -302,10 +305,20 @@ def run_jobs(jobs: Sequence[Job], jobs_at_once: int) -> int:
     return failures
 
 
+def collected_at(relative: Path, dest: Path) -> Path:
+    """Where the run at ``relative`` under ``--out`` is collected: ``dest`` in the same layout,
+    but the search's runs in ``dest``'s sibling ``<name>-search`` (results/benchmark-search), so
+    that a report of ``dest`` holds the benchmark alone: a search run of the chosen setting has
+    that arm's config, and the runs that chose a setting are not fresh seeds of it."""
+    if relative.parts and relative.parts[0] == SEARCH_DIR:
+        base = dest.resolve()
+        return base.parent / f"{base.name}-search" / Path(*relative.parts[1:])
+    return dest / relative
+
+
 def collected_copy(job: Job, out: Path, collected: Path) -> Path:
-    """Where ``job``'s run lies among the collected results (``out``'s layout under
-    ``collected``)."""
-    return collected / job.run_dir.relative_to(out)
+    """Where ``job``'s run lies among the collected results (:func:`collected_at`)."""
+    return collected_at(job.run_dir.relative_to(out), collected)
 
 
 def _places(job: Job, out: Path, collected: Path | None) -> list[Path]:
@@ -421,7 +434,7 @@ def collect(out: Path, dest: Path) -> int:
     differ: list[Path] = []
     for results in sorted(out.glob("**/results.json")):
         run_dir = results.parent
-        target = dest / run_dir.relative_to(out)
+        target = collected_at(run_dir.relative_to(out), dest)
         target.mkdir(parents=True, exist_ok=True)
         outcomes = {
             name: _write_new(target / name, (run_dir / name).read_bytes())
@@ -438,7 +451,7 @@ def collect(out: Path, dest: Path) -> int:
         run_dir = log.parent.parent
         if not _diverged(run_dir):
             continue
-        target = dest / run_dir.relative_to(out)
+        target = collected_at(run_dir.relative_to(out), dest)
         target.mkdir(parents=True, exist_ok=True)
         lines = [ln for ln in log.read_text(errors="replace").splitlines() if "diverged" in ln
                  or _STOPPED in ln]  # fmt: skip

@@ -97,13 +97,22 @@ def test_a_diverged_run_is_finished_and_collect_keeps_the_record(tmp_path: Path)
     assert run.Job(fine, "dqn-ewc", 101, "").done()
     assert not run.Job(pending, "dqn-ewc", 101, "").done()
     run.collect(out, dest)
-    kept = dest / "search" / "dqn-ewc-ewc_lambda1000" / "seed101"
+    # the search is collected beside the benchmark, so that a report of dest is the benchmark's
+    assert not (dest / "search").exists()
+    kept = tmp_path / "results-search" / "dqn-ewc-ewc_lambda1000" / "seed101"
+    assert (
+        tmp_path / "results-search" / "dqn-ewc-ewc_lambda10" / "seed101" / "results.json"
+    ).exists()
     assert (kept / "diverged.txt").read_text() == (
         "ERROR run stopped: loss is inf at step 40163 (the learner diverged)\n"
     )
     assert (kept / "config.json").exists() and not (kept / "logs").exists()
     assert run._diverged(kept) and run.Job(kept, "dqn-ewc", 101, "").done()
-    assert not (dest / "search" / "dqn-ewc-ewc_lambda100").exists()
+    assert not (tmp_path / "results-search" / "dqn-ewc-ewc_lambda100").exists()
+    # and a search run once collected there counts as done
+    job = run.Job(bad, "dqn-ewc", 101, "")
+    assert run.collected_copy(job, out, dest) == kept
+    assert run.job_state(job, out, dest) == "diverged"
     # the record, once collected, is kept as it is, like any collected file
     (bad / "logs" / "inproc.log").write_text(
         "ERROR run stopped: loss is nan at step 2 (diverged)\n"
