@@ -134,3 +134,54 @@ def test_a_revisited_column_s_standard_errors_are_counted_once() -> None:
     assert _cell_errors(run) == [0.01, 0.02, 0.01, 0.03, 0.03]
     del run.results["matrix_se"]  # schema /2: none
     assert _cell_errors(run) == []
+
+
+def test_the_loss_before_a_revisit_is_read_on_the_policy_that_starts_it() -> None:
+    settings = benchmark.settings_of(_run([DEFAULT, INVERTED, DEFAULT, INVERTED], [0.0] * 4))
+    grid = [
+        [-0.7, -0.7, -0.7, -0.7],  # untrained
+        [0.40, 0.10, 0.40, 0.10],  # after default: 0.40 on default
+        [0.25, 0.30, 0.25, 0.30],  # after inverted: 0.30 on inverted; default has fallen to 0.25
+        [0.45, 0.05, 0.45, 0.05],  # after default again: inverted has fallen to 0.05
+        [0.20, 0.35, 0.20, 0.35],
+    ]
+    # default: 0.40 after its visit, 0.25 on the policy that starts its revisit (row 2);
+    # inverted: 0.30, then 0.05 on row 3; sub-tasks 2 and 3 have no later visit
+    assert benchmark.loss_before_revisit(grid, settings) == pytest.approx((0.15 + 0.25) / 2)
+    # the end-of-run forgetting of the same run is (0.40 - 0.20 + 0.30 - 0.35 + 0.45 - 0.20) / 3
+    # = 0.1333: the revisits repaired part of what was lost between the visits
+
+
+def test_no_revisit_no_loss_before_one() -> None:
+    settings = benchmark.settings_of(_run([DEFAULT, INVERTED], [0.0, 0.0]))
+    assert benchmark.loss_before_revisit([[0.0, 0.0], [0.4, 0.0], [0.1, 0.3]], settings) is None
+    with pytest.raises(ValueError, match="3 rows of 2"):
+        benchmark.loss_before_revisit([[0.0, 0.0], [0.4, 0.0]], settings)
+
+
+def test_the_interval_table_gives_the_loss_before_a_revisit_where_a_schedule_has_one() -> None:
+    from trackshift.report.tables import _interval_section, group_runs
+
+    def lines(settings: list[dict[str, Any]], grids: list[list[list[float]]]) -> list[str]:
+        runs = [
+            _run(settings, [0.0] * len(settings), grid, preset=preset)
+            for preset, grid in zip(("dqn-er", "dqn-er", "dqn-gem", "dqn-gem"), grids, strict=True)
+        ]
+        for seed, run in enumerate(runs):
+            run.results["seed"] = seed
+        return _interval_section(group_runs(runs))
+
+    def revisit(lost: float) -> list[list[float]]:
+        return [[0.0] * 3, [0.4, 0.0, 0.4], [0.4 - lost, 0.3, 0.4 - lost], [0.4, 0.3, 0.4]]
+
+    out = lines(
+        [DEFAULT, INVERTED, DEFAULT], [revisit(0.1), revisit(0.2), revisit(0.0), revisit(0.0)]
+    )
+    head = next(line for line in out if line.startswith("| preset"))
+    assert "| loss before revisit IQM | loss before revisit minus dqn-er |" in head
+    gem = next(line for line in out if line.startswith("| dqn-gem | 2 |"))
+    # dqn-gem loses nothing, dqn-er 0.15 on average: -0.15, and every dqn-gem run loses less
+    assert gem.endswith("| -0.1500 [-0.2000, -0.1000] | 1.00 [1.00, 1.00] |")
+    no_revisit = [[0.0] * 2, [0.4, 0.0], [0.3, 0.3]]
+    out = lines([DEFAULT, INVERTED], [no_revisit] * 4)
+    assert "loss before revisit" not in "\n".join(out)

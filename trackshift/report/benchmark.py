@@ -19,6 +19,10 @@ row 1) on the columns that hold the schedule's settings.
 - ``recovery[j]``, for a sub-task j that revisits a setting: the training steps into phase j
   until a window of its training curve first reaches ``RECOVERY`` of the best window the earlier
   visits of that setting reached; None when it never does, undefined when that best is <= 0.
+- ``loss_before_revisit``: for each sub-task j whose setting a later sub-task k revisits (the
+  first such k), ``R[j+1][j] - R[k][j]``: what the sub-tasks between the visits took from j,
+  measured on the policy that starts the revisit, before the revisit retrains it; the run's
+  score is the mean over those j (None without a revisit).
 
 Pure logic over :class:`~trackshift.report.runs.Run` objects.
 """
@@ -200,6 +204,29 @@ def run_scores(run: Run, refs: References) -> dict[str, Any]:
         "recovered": recovered,
         "mean_recovery": float(np.mean(done)) if done else None,
     }
+
+
+def loss_before_revisit(
+    grid: Sequence[Sequence[float]], settings: Sequence[Setting]
+) -> float | None:
+    """The mean loss of a setting between its first visit and its revisit (module docstring).
+
+    :param grid: the task x policy matrix (``n + 1`` rows, row 0 the untrained policy, row
+        ``k + 1`` frozen after sub-task ``k``; ``n`` columns), complete.
+    :param settings: each sub-task's setting (:func:`settings_of`).
+    :returns: the mean of ``R[j+1][j] - R[k][j]`` over the sub-tasks j that a later sub-task k
+        revisits, or None when no sub-task is revisited.
+    :raises ValueError: a matrix whose shape does not fit ``settings``.
+    """
+    n = len(settings)
+    if len(grid) != n + 1 or any(len(row) != n for row in grid):
+        raise ValueError(f"loss before revisit: a matrix of {n + 1} rows of {n} expected")
+    losses = []
+    for j in range(n):
+        k = next((k for k in range(j + 1, n) if settings[k] == settings[j]), None)
+        if k is not None:
+            losses.append(float(grid[j + 1][j]) - float(grid[k][j]))
+    return float(np.mean(losses)) if losses else None
 
 
 def finite(values: Sequence[float | None]) -> list[float]:

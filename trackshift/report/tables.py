@@ -142,7 +142,11 @@ class Group:
             grid = m["reward_per_step"]
             if any(v is None for row in grid for v in row):
                 continue
-            out.append(transfer_metrics(grid))
+            metrics = transfer_metrics(grid)
+            metrics["loss_before_revisit"] = benchmark.loss_before_revisit(
+                grid, benchmark.settings_of(r)
+            )
+            out.append(metrics)
         return out
 
     def holds(self) -> list[list[PhaseHold]]:
@@ -518,6 +522,8 @@ INTERVAL_SCORES = (
 )
 """Run scores the interval table reports: key in the transfer metrics, title, and the sign
 that makes higher better (less forgetting improves)."""
+REVISIT_SCORES = (("loss_before_revisit", "loss before revisit", -1.0),)
+"""Scores the interval table adds only where a run defines them (a schedule with a revisit)."""
 
 
 def _iqm_difference(mine: np.ndarray, theirs: np.ndarray) -> float:
@@ -527,15 +533,18 @@ def _iqm_difference(mine: np.ndarray, theirs: np.ndarray) -> float:
 def _interval_section(members: Sequence[Group]) -> list[str]:
     """IQM over runs with a 95% stratified-bootstrap interval of each run score, and the
     probability that a preset improves on :data:`BASELINE` (trackshift/report/intervals.py)."""
+    every = INTERVAL_SCORES + REVISIT_SCORES
     scores = {
         # a score a run does not define (no forgetting with one sub-task) is left out
-        g.name: {
-            k: [t[k] for t in g.transfer_runs() if t[k] is not None] for k, _, _ in INTERVAL_SCORES
-        }
+        g.name: {k: [t[k] for t in g.transfer_runs() if t[k] is not None] for k, _, _ in every}
         for g in members
     }
     if not any(v for s in scores.values() for v in s.values()):
         return []
+    shown = [
+        *INTERVAL_SCORES,
+        *(x for x in REVISIT_SCORES if any(s[x[0]] for s in scores.values())),
+    ]
     base = next((g.name for g in members if g.preset == BASELINE), None)
     out = ["", "### Over runs: interquartile mean [95% interval]", ""]
     out.append(
@@ -544,15 +553,15 @@ def _interval_section(members: Sequence[Group]) -> list[str]:
         + (
             f"; minus {BASELINE}: the preset's IQM minus {BASELINE}'s, its interval from "
             f"resampling both; P(improves on {BASELINE}): the probability that a run of the "
-            f"preset scores better than a run of {BASELINE} (less forgetting is better), with "
-            "its interval."
+            f"preset scores better than a run of {BASELINE} (less forgetting, or loss before "
+            "a revisit, is better), with its interval."
             if base is not None
             else "."
         )
     )
     out.append("")
     head = ["preset", "runs"]
-    for _, title, _ in INTERVAL_SCORES:
+    for _, title, _ in shown:
         head.append(f"{title} IQM")
         if base is not None:
             head += [f"{title} minus {BASELINE}", f"{title} P(improves on {BASELINE})"]
@@ -560,7 +569,7 @@ def _interval_section(members: Sequence[Group]) -> list[str]:
     for g in members:
         s = scores[g.name]
         row = [g.name, str(len(s[INTERVAL_SCORES[0][0]]))]
-        for key, _, sign in INTERVAL_SCORES:
+        for key, _, sign in shown:
             values = s[key]
             row.append(bootstrap(iqm, values).text(4) if values else "–")
             if base is None:
