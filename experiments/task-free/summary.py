@@ -11,10 +11,14 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from trackshift.report.benchmark import loss_before_revisit, settings_of
 from trackshift.report.intervals import Interval, bootstrap, iqm, probability_of_improvement
 from trackshift.report.runs import Run, RunError, load_run
 
 METRICS = ("final_average", "mean_forgetting")
+REVISIT_METRIC = "loss_before_revisit"
+"""Added on a schedule whose runs revisit a setting (docs/METRICS.md, "loss before the
+revisit"): on ``revisit`` the end-of-run forgetting is read after the second pass retrains."""
 
 
 def run_dirs(
@@ -61,7 +65,19 @@ def load_cell(dirs: Sequence[Path], arm: str, mode: str) -> tuple[list[Run], lis
 
 
 def score(runs: Sequence[Run], metric: str) -> list[float]:
-    return [float(r.results["transfer"][metric]) for r in runs]
+    """Each run's ``metric``: results.json's ``transfer``, or the loss before a revisit from its
+    matrix (runs that define none left out)."""
+    if metric != REVISIT_METRIC:
+        return [float(r.results["transfer"][metric]) for r in runs]
+    found = []
+    for r in runs:
+        grid = (r.matrix or {}).get("reward_per_step")
+        if grid is None or any(v is None for row in grid for v in row):
+            continue
+        loss = loss_before_revisit(grid, settings_of(r))
+        if loss is not None:
+            found.append(loss)
+    return found
 
 
 def interval(values: Sequence[float]) -> str:
@@ -104,14 +120,11 @@ def print_summary(
     total = 0
     for schedule in schedules:
         print(f"\n### `{schedule}`\n")
-        head = [f"{m} {metric.replace('_', ' ')}" for metric in METRICS for m in modes]
-        head += [f"P({m} > announced), final average" for m in modes if m != "announced"]
-        print("| arm | " + " | ".join(head) + " | detected: shifts |")
-        print("|" + " --- |" * (len(head) + 2))
         notes: list[str] = []
         misfiled: list[str] = []
+        by_arm: dict[str, dict[str, list[Run]]] = {}
         for arm in arms:
-            cells = {}
+            cells = by_arm.setdefault(arm, {})
             for mode in modes:
                 dirs = run_dirs(dest, benchmark, schedule, mode, arm, seeds)
                 runs, missing, wrong = load_cell(dirs, arm, mode)
@@ -119,7 +132,14 @@ def print_summary(
                 total += len(runs)
                 notes += missing
                 misfiled += wrong
-            row = [interval(score(cells[m], metric)) for metric in METRICS for m in modes]
+        loaded = [r for cells in by_arm.values() for runs in cells.values() for r in runs]
+        metrics = METRICS + ((REVISIT_METRIC,) if score(loaded, REVISIT_METRIC) else ())
+        head = [f"{m} {metric.replace('_', ' ')}" for metric in metrics for m in modes]
+        head += [f"P({m} > announced), final average" for m in modes if m != "announced"]
+        print("| arm | " + " | ".join(head) + " | detected: shifts |")
+        print("|" + " --- |" * (len(head) + 2))
+        for arm, cells in by_arm.items():
+            row = [interval(score(cells[m], metric)) for metric in metrics for m in modes]
             base = score(cells["announced"], "final_average")
             row += [
                 improvement(score(cells[m], "final_average"), base)

@@ -100,7 +100,14 @@ def test_the_summary_reads_each_cell_s_runs_and_refuses_misfiled_ones(
     assert cells[0] == f"{final:.3f} [{final:.3f}, {final:.3f}] (2)"  # two equal runs
     assert cells[1] == f"{final:.3f} (1 run)"
     assert cells[2] == "-"  # the misfiled run is not counted
-    assert cells[6] == "-"  # one detected run: no interval for the probability
+    # revisit revisits each setting: the loss before the revisit, from the matrix, follows
+    doc = json.loads((SAMPLE / "results.json").read_text())
+    grid, subs = doc["matrix"]["reward_per_step"], doc["subtasks"]
+    loss = sum(grid[j + 1][j] - grid[j + 3][j] for j in range(3)) / 3  # S1-S3 come back 3 later
+    assert [s["overrides"] for s in subs[:3]] == [s["overrides"] for s in subs[3:]]
+    assert cells[6] == f"{loss:.3f} [{loss:.3f}, {loss:.3f}] (2)"
+    assert "announced loss before revisit" in out
+    assert cells[9] == "-"  # one detected run: no interval for the probability
     assert "a run of dqn-agem with boundaries none, filed as dqn-gem none" in out
     assert code == 0
     assert (
