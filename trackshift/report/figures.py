@@ -477,9 +477,11 @@ def draw_matrix(group: Group) -> Figure | str:
     ax.set_xlabel("evaluated on")
     ax.set_ylabel("policy")
     spread = ", ± sd over runs" if several else ""
+    # a label that names its schedule is long: wrapped, it stays inside the figure
+    head = f"{group.label}: task x policy matrix (runs: {int(count.max())}{spread})"
     ax.set_title(
-        f"{group.label}: task x policy matrix (runs: {int(count.max())}{spread})\n"
-        "boxed: each policy on the sub-task it was trained on; untrained row off the scale"
+        "\n".join(textwrap.wrap(head, 90))
+        + "\nboxed: each policy on the sub-task it was trained on; untrained row off the scale"
     )
     return fig
 
