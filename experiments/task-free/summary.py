@@ -45,10 +45,13 @@ def mode_of(learner: Any) -> str | None:
 
 def load_cell(dirs: Sequence[Path], arm: str, mode: str) -> tuple[list[Run], list[str], list[str]]:
     """The finished runs of ``arm`` under ``mode`` among ``dirs``; a line per one not in yet
-    (unfinished or malformed), and a line per one filed here that is another preset's or
-    mode's run (left out)."""
+    (not started, unfinished or malformed), and a line per one filed here that is another
+    preset's or mode's run (left out)."""
     runs, missing, misfiled = [], [], []
     for d in dirs:
+        if not d.exists():
+            missing.append(f"{d}: not run yet")
+            continue
         try:
             run = load_run(d)
         except RunError as exc:

@@ -109,6 +109,8 @@ def test_the_summary_reads_each_cell_s_runs_and_refuses_misfiled_ones(
     assert "announced loss before revisit" in out
     assert cells[9] == "-"  # one detected run: no interval for the probability
     assert "a run of dqn-agem with boundaries none, filed as dqn-gem none" in out
+    # seed 2 of the detected cell was never started; a started, unfinished one says so apart
+    assert f"{dest / 'revisit' / 'detected' / 'dqn-gem' / 'seed2'}: not run yet" in out
     assert code == 0
     assert (
         summary.print_summary(
