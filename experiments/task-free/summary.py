@@ -74,8 +74,8 @@ def score(runs: Sequence[Run], metric: str) -> list[float]:
         return [float(r.results["transfer"][metric]) for r in runs]
     found = []
     for r in runs:
-        grid = (r.matrix or {}).get("reward_per_step")
-        if grid is None or any(v is None for row in grid for v in row):
+        grid = r.complete_grid
+        if grid is None:
             continue
         loss = loss_before_revisit(grid, settings_of(r))
         if loss is not None:

@@ -102,6 +102,14 @@ class Run:
         return m if isinstance(m, dict) else None
 
     @property
+    def complete_grid(self) -> list[list[float]] | None:
+        """The matrix's reward per step when every cell was evaluated; None otherwise."""
+        grid = (self.matrix or {}).get("reward_per_step")
+        if grid is None or any(v is None for row in grid for v in row):
+            return None
+        return [[float(v) for v in row] for row in grid]
+
+    @property
     def learning_curve(self) -> list[dict[str, Any]]:
         curve = self.results.get("learning_curve")
         return list(curve) if isinstance(curve, list) else []

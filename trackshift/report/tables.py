@@ -136,11 +136,8 @@ class Group:
         """``transfer_metrics`` of every run whose matrix is complete."""
         out = []
         for r in self.runs:
-            m = r.matrix
-            if m is None:
-                continue
-            grid = m["reward_per_step"]
-            if any(v is None for row in grid for v in row):
+            grid = r.complete_grid
+            if grid is None:
                 continue
             metrics = transfer_metrics(grid)
             metrics["loss_before_revisit"] = benchmark.loss_before_revisit(
