@@ -13,10 +13,12 @@ for the schedule's 60,000 steps). Run from the repository root, in a frozen work
     .venv/bin/python experiments/benchmark/run.py status      # what is finished, what is left
 
 ``--out`` (default runs/benchmark) holds the run directories; ``--jobs`` runs at once (default 2);
-``--seeds`` per arm. Resumable: a finished run (results.json) is skipped, and so is one already
-collected into ``--dest`` (default results/benchmark: the committed runs, their run directories
-perhaps gone with another machine; the search's go to results/benchmark-search); a partial one
-resumes from its checkpoints. Runs go seed by seed across the arms, so a study stopped early has
+``--seeds`` per arm; ``--until TIME`` starts only the runs expected to finish by then (each as
+long as its cell's finished runs), so that a machine taken away at TIME cuts none off.
+Resumable: a finished run (results.json) is skipped, and so is one already collected into
+``--dest`` (default results/benchmark: the committed runs, their run directories perhaps gone
+with another machine; the search's go to results/benchmark-search); a partial one resumes from
+its checkpoints. Runs go seed by seed across the arms, so a study stopped early has
 every arm at about the same number of seeds. ``collect`` copies only what ``--dest`` lacks: a
 run whose files differ from its copy there is named and left alone (exit status 1), so a
 committed result is never overwritten.
@@ -34,6 +36,7 @@ import sys
 import time
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+from datetime import datetime, timedelta
 from pathlib import Path
 from typing import Any
 
@@ -272,16 +275,80 @@ slowed GEM about five-fold; one thread also keeps a run's summation order indepe
 machine's core count."""
 
 
-def run_jobs(jobs: Sequence[Job], jobs_at_once: int) -> int:
-    """Run what is not finished, ``jobs_at_once`` at a time; the failures' count."""
+WALL_MARGIN = 1.1
+"""A run's expected time over its group's median training time: the last evaluation and the
+writing of results.json come after the training clock stops."""
+
+
+def expected_wall_s(
+    jobs: Sequence[Job], out: Path, collected: Path | None = None
+) -> dict[Job, float]:
+    """Each job's expected seconds, for ``--until``: :data:`WALL_MARGIN` times the median
+    training time of its group's finished runs (:func:`status`'s groups), else of the slowest
+    group known (a cell not run yet is taken to be as slow as any), else 0 (nothing is known)."""
+    walls: dict[Path, list[float]] = {}
+    for job in jobs:
+        wall = train_wall_s(job, out, collected)
+        if wall is not None:
+            walls.setdefault(job.run_dir.parent, []).append(wall)
+    medians = {group: statistics.median(values) for group, values in walls.items()}
+    slowest = max(medians.values(), default=0.0)
+    return {job: WALL_MARGIN * medians.get(job.run_dir.parent, slowest) for job in jobs}
+
+
+def parse_until(text: str, now: datetime | None = None) -> datetime:
+    """``--until``'s time: ``HH:MM`` (its next occurrence, local time) or an ISO date and time
+    (local unless it names its zone), which must be in the future."""
+    now = now or datetime.now().astimezone()
+    try:
+        if len(text) <= 5 and ":" in text:
+            hour, minute = (int(part) for part in text.split(":"))
+            when = now.replace(hour=hour, minute=minute, second=0, microsecond=0)
+            return when if when > now else when + timedelta(days=1)
+        when = datetime.fromisoformat(text)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: expected HH:MM or an ISO date and time ({error})"
+        ) from None
+    when = when if when.tzinfo else when.replace(tzinfo=now.tzinfo)
+    if when <= now:
+        raise argparse.ArgumentTypeError(f"{text!r} is already past")
+    return when
+
+
+def next_fitting(
+    todo: Sequence[Job], expected: dict[Job, float], now: float, until: float | None
+) -> Job | None:
+    """The first of ``todo`` expected to finish by ``until`` (seconds since the epoch; None: the
+    first), so that shorter runs fill the time a longer one would overrun."""
+    for job in todo:
+        if until is None or now + expected.get(job, 0.0) <= until:
+            return job
+    return None
+
+
+def run_jobs(
+    jobs: Sequence[Job],
+    jobs_at_once: int,
+    until: datetime | None = None,
+    expected: dict[Job, float] | None = None,
+) -> int:
+    """Run what is not finished, ``jobs_at_once`` at a time; the failures' count. With
+    ``until``, start only runs ``expected`` (seconds, :func:`expected_wall_s`) to finish by
+    then, so that no run is cut off half done when the machine is taken away."""
     todo = [j for j in jobs if not j.done()]
     print(f"{len(jobs) - len(todo)} of {len(jobs)} runs finished; {len(todo)} to run", flush=True)
+    deadline = until.timestamp() if until is not None else None
+    expected = expected or {}
     running: list[tuple[Job, subprocess.Popen[bytes], float]] = []
     failures = 0
     finished = len(jobs) - len(todo)
     while todo or running:
-        while todo and len(running) < jobs_at_once:
-            job = todo.pop(0)
+        while len(running) < jobs_at_once:
+            job = next_fitting(todo, expected, time.time(), deadline)
+            if job is None:
+                break
+            todo.remove(job)
             job.run_dir.parent.mkdir(parents=True, exist_ok=True)
             config = job.run_dir.parent / f"{job.run_dir.name}.toml"
             config.write_text(job.config)
@@ -290,6 +357,8 @@ def run_jobs(jobs: Sequence[Job], jobs_at_once: int) -> int:
                     "--out", str(job.run_dir), "--quiet"]  # fmt: skip
             env = {**os.environ, **SINGLE_THREADED}
             running.append((job, subprocess.Popen(argv, env=env), time.monotonic()))
+        if not running:
+            break  # what is left does not fit before ``until``
         time.sleep(2)
         for entry in list(running):
             job, proc, t0 = entry
@@ -302,6 +371,9 @@ def run_jobs(jobs: Sequence[Job], jobs_at_once: int) -> int:
             status = "done" if code == 0 else f"FAILED (exit {code})"
             print(f"[{finished}/{len(jobs)}] {job.run_dir}: {status} in "
                   f"{time.monotonic() - t0:.0f} s", flush=True)  # fmt: skip
+    if todo and until is not None:
+        print(f"{len(todo)} runs left: none expected to finish by {until:%Y-%m-%d %H:%M %Z}",
+              flush=True)  # fmt: skip
     return failures
 
 
@@ -347,14 +419,22 @@ def not_collected(jobs: Sequence[Job], out: Path, collected: Path) -> list[Job]:
                                        j.config).done()]  # fmt: skip
 
 
-def run_uncollected(jobs: Sequence[Job], out: Path, collected: Path, jobs_at_once: int) -> int:
+def run_uncollected(
+    jobs: Sequence[Job],
+    out: Path,
+    collected: Path,
+    jobs_at_once: int,
+    until: datetime | None = None,
+) -> int:
     """:func:`run_jobs` of the ``jobs`` not collected into ``collected`` yet (those skipped are
-    counted on stdout); the failures' count."""
+    counted on stdout), with ``until``'s expected times from the runs finished so far; the
+    failures' count."""
     todo = not_collected(jobs, out, collected)
     if skipped := len(jobs) - len(todo):
         print(f"already collected in {collected}, skipped: {skipped} of {len(jobs)} runs",
               flush=True)  # fmt: skip
-    return run_jobs(todo, jobs_at_once)
+    expected = expected_wall_s(jobs, out, collected) if until is not None else None
+    return run_jobs(todo, jobs_at_once, until, expected)
 
 
 def train_wall_s(job: Job, out: Path, collected: Path | None = None) -> float | None:
@@ -469,6 +549,16 @@ def collect(out: Path, dest: Path) -> int:
     return len(differ)
 
 
+def add_until(parser: argparse.ArgumentParser) -> None:
+    """The ``--until`` flag of the drivers (:func:`run_jobs`)."""
+    parser.add_argument(
+        "--until", type=parse_until, default=None, metavar="TIME",
+        help="start only runs expected to finish by TIME (HH:MM or an ISO date and time), each "
+        "expected to take as long as its cell's finished runs (the slowest cell's if it has "
+        "none); those running are left to finish",
+    )  # fmt: skip
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("what", choices=("search", "choose", "benchmark", "collect", "status"))
@@ -479,6 +569,7 @@ def main() -> int:
     parser.add_argument(
         "--only", default="", help="comma-separated arms (and 'references') to run; default all"
     )
+    add_until(parser)
     args = parser.parse_args()
     only = [name for name in args.only.split(",") if name]
     unknown = sorted(set(only) - {*ARMS, "references"})
@@ -500,7 +591,7 @@ def main() -> int:
         print(f"left for later (no setting chosen by the search yet: run.py choose): "
               f"{', '.join(waiting)}", flush=True)  # fmt: skip
         jobs = [j for j in jobs if j.preset not in waiting or "arms" not in j.run_dir.parts]
-    return 1 if run_uncollected(jobs, out, args.dest.resolve(), args.jobs) else 0
+    return 1 if run_uncollected(jobs, out, args.dest.resolve(), args.jobs, args.until) else 0
 
 
 if __name__ == "__main__":

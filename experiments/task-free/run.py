@@ -14,7 +14,8 @@ are not run again here. Run from the repository root, in a frozen worktree::
     .venv/bin/python experiments/task-free/run.py status     # what is finished, what is left
 
 ``--out`` (default runs/task-free) holds the run directories as
-``<schedule>/<boundaries>/<arm>/seed<k>``; ``--jobs`` runs at once (default 2). Resumable as the
+``<schedule>/<boundaries>/<arm>/seed<k>``; ``--jobs`` runs at once (default 2); ``--until TIME``
+starts only the runs expected to finish by then (the benchmark driver's flag). Resumable as the
 benchmark's driver is: a finished run is skipped (in ``--out`` or collected into ``--dest``), a
 partial one resumes. An arm whose setting the benchmark's search has not chosen yet
 (experiments/benchmark/chosen.json) is left for later, and said so.
@@ -121,6 +122,7 @@ def main() -> int:
         help=f"comma-separated boundary modes (default {','.join(MODES)}; also "
         f"{', '.join(EXTRA_MODES)})",
     )  # fmt: skip
+    bench.add_until(parser)
     args = parser.parse_args()
     modes = tuple(m for m in args.modes.split(",") if m)
     unknown = sorted(set(modes) - {*MODES, *EXTRA_MODES})
@@ -149,7 +151,7 @@ def main() -> int:
               f"{', '.join(waiting)}", flush=True)  # fmt: skip
     os.environ.setdefault("PYTHONUNBUFFERED", "1")
     todo = jobs(out, args.seeds, modes)
-    return 1 if bench.run_uncollected(todo, out, args.dest.resolve(), args.jobs) else 0
+    return 1 if bench.run_uncollected(todo, out, args.dest.resolve(), args.jobs, args.until) else 0
 
 
 if __name__ == "__main__":

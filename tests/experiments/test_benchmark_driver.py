@@ -4,7 +4,9 @@ the study is laid out as documented."""
 
 from __future__ import annotations
 
+import argparse
 import tomllib
+from datetime import UTC, datetime, timedelta
 from pathlib import Path
 from typing import Any
 
@@ -221,3 +223,56 @@ def test_status_gives_each_group_s_median_wall_time(
     # the third run's timing is not a number: it counts as finished but not in the median
     assert lines[0] == "arms/dqn-er  3 finished, 1 to run (median 400 s a run)"
     assert run.train_wall_s(jobs[2], out) is None and run.train_wall_s(jobs[3], out) is None
+
+
+def _finish(job: Any, wall_s: float) -> None:
+    job.run_dir.mkdir(parents=True)
+    (job.run_dir / "results.json").write_text(f'{{"timing": {{"train_wall_s": {wall_s}}}}}')
+
+
+def test_each_run_is_expected_to_take_its_cell_s_median_time(tmp_path: Path) -> None:
+    out = tmp_path / "runs"
+    er = run.benchmark_jobs(out, 4, ["dqn-er"])
+    online = run.benchmark_jobs(out, 2, ["dqn-online"])
+    assert run.expected_wall_s(er + online, out) == {job: 0.0 for job in er + online}  # unknown
+    for job, wall in zip(er, (300.0, 500.0, 900.0), strict=False):
+        _finish(job, wall)
+    expected = run.expected_wall_s(er + online, out)
+    assert expected[er[3]] == pytest.approx(run.WALL_MARGIN * 500.0)  # the cell's median
+    # a cell with no finished run is taken to be as slow as the slowest cell known
+    assert expected[online[0]] == expected[online[1]] == expected[er[3]]
+
+
+def test_until_takes_a_clock_time_or_an_iso_date_and_refuses_the_past() -> None:
+    now = datetime(2026, 12, 25, 15, 0, tzinfo=UTC)
+    assert run.parse_until("16:45", now) == datetime(2026, 12, 25, 16, 45, tzinfo=UTC)
+    assert run.parse_until("9:30", now) == datetime(2026, 12, 26, 9, 30, tzinfo=UTC)  # tomorrow
+    assert run.parse_until("2026-12-27T08:00", now) == datetime(2026, 12, 27, 8, tzinfo=UTC)
+    for text, message in (("2026-12-24T08:00", "already past"), ("25:00", "expected HH:MM"),
+                          ("soon", "expected HH:MM")):  # fmt: skip
+        with pytest.raises(argparse.ArgumentTypeError, match=message):
+            run.parse_until(text, now)
+
+
+def test_the_first_run_that_fits_before_until_starts_next(tmp_path: Path) -> None:
+    slow, fast, slower = run.benchmark_jobs(tmp_path, 3, ["dqn-er"])
+    expected = {slow: 1000.0, fast: 100.0, slower: 2000.0}
+    assert run.next_fitting([slow, fast, slower], expected, 0.0, None) is slow  # no deadline
+    assert run.next_fitting([slow, fast, slower], expected, 0.0, 1500.0) is slow
+    assert run.next_fitting([slow, fast, slower], expected, 0.0, 500.0) is fast
+    assert run.next_fitting([slow, slower], expected, 0.0, 500.0) is None
+
+
+def test_runs_not_expected_to_finish_by_until_are_not_started(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out, dest = tmp_path / "runs", tmp_path / "results"
+    jobs = run.benchmark_jobs(out, 3, ["dqn-er"])
+    _finish(jobs[0], 3600.0)  # an hour a run; the deadline is ten minutes away
+    until = datetime.now().astimezone() + timedelta(minutes=10)
+    assert run.run_uncollected(jobs, out, dest, 2, until) == 0
+    assert capsys.readouterr().out.splitlines() == [
+        "1 of 3 runs finished; 2 to run",
+        f"2 runs left: none expected to finish by {until:%Y-%m-%d %H:%M %Z}",
+    ]
+    assert not jobs[1].run_dir.parent.joinpath(f"{jobs[1].run_dir.name}.toml").exists()
