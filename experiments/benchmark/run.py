@@ -283,15 +283,10 @@ writing of results.json come after the training clock stops."""
 def expected_wall_s(
     jobs: Sequence[Job], out: Path, collected: Path | None = None
 ) -> dict[Job, float]:
-    """Each job's expected seconds, for ``--until``: :data:`WALL_MARGIN` times the median
-    training time of its group's finished runs (:func:`status`'s groups), else of the slowest
-    group known (a cell not run yet is taken to be as slow as any), else 0 (nothing is known)."""
-    walls: dict[Path, list[float]] = {}
-    for job in jobs:
-        wall = train_wall_s(job, out, collected)
-        if wall is not None:
-            walls.setdefault(job.run_dir.parent, []).append(wall)
-    medians = {group: statistics.median(values) for group, values in walls.items()}
+    """Each job's expected seconds, for ``--until``: :data:`WALL_MARGIN` times its cell's
+    median (:func:`cell_medians`), else the slowest cell's (a cell not run yet is taken to be as
+    slow as any), else 0 (nothing is known)."""
+    medians = cell_medians(jobs, out, collected)
     slowest = max(medians.values(), default=0.0)
     return {job: WALL_MARGIN * medians.get(job.run_dir.parent, slowest) for job in jobs}
 
@@ -453,29 +448,38 @@ def train_wall_s(job: Job, out: Path, collected: Path | None = None) -> float | 
     return None
 
 
+def cell_medians(
+    jobs: Sequence[Job], out: Path, collected: Path | None = None
+) -> dict[Path, float]:
+    """The median training seconds (:func:`train_wall_s`) of each cell's finished runs, by the
+    cell's directory (a run's less the seed); a cell with none is absent."""
+    walls: dict[Path, list[float]] = {}
+    for job in jobs:
+        wall = train_wall_s(job, out, collected)
+        if wall is not None:
+            walls.setdefault(job.run_dir.parent, []).append(wall)
+    return {cell: statistics.median(values) for cell, values in walls.items()}
+
+
 def status(jobs: Sequence[Job], out: Path, collected: Path | None = None) -> dict[str, int]:
-    """Print a line per group of runs (their directory under ``out`` less the seed) with its
-    counts and its finished runs' median wall time, and return the totals by state
+    """Print a line per cell (its runs' directory under ``out`` less the seed) with its counts
+    and its finished runs' median wall time, and return the totals by state
     (:func:`job_state`)."""
-    groups: dict[str, dict[str, int]] = {}
-    walls: dict[str, list[float]] = {}
+    cells: dict[Path, dict[str, int]] = {}
     totals: dict[str, int] = {}
     for job in jobs:
         state = job_state(job, out, collected)
-        group = str(job.run_dir.parent.relative_to(out))
-        counts = groups.setdefault(group, {})
+        counts = cells.setdefault(job.run_dir.parent, {})
         counts[state] = counts.get(state, 0) + 1
         totals[state] = totals.get(state, 0) + 1
-        group_walls = walls.setdefault(group, [])
-        wall = train_wall_s(job, out, collected) if state == "finished" else None
-        if wall is not None:
-            group_walls.append(wall)
-    width = max((len(g) for g in groups), default=0)
-    for group, counts in groups.items():
+    medians = cell_medians(jobs, out, collected)
+    names = {cell: str(cell.relative_to(out)) for cell in cells}
+    width = max((len(name) for name in names.values()), default=0)
+    for cell, counts in cells.items():
         text = ", ".join(f"{n} {state}" for state, n in sorted(counts.items()))
-        if walls[group]:
-            text += f" (median {statistics.median(walls[group]):,.0f} s a run)"
-        print(f"{group:<{width}}  {text}")
+        if cell in medians:
+            text += f" (median {medians[cell]:,.0f} s a run)"
+        print(f"{names[cell]:<{width}}  {text}")
     summary = ", ".join(f"{n} {state}" for state, n in sorted(totals.items()))
     print(f"{len(jobs)} runs: {summary}")
     return totals
